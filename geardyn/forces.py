@@ -1,0 +1,165 @@
+"""Force laws of the paper as numba kernels over arrays of samples (Eqs. 3-7).
+
+These are the only implementations: the HBM (AFT, ``geardyn.hbm``) and the time
+integration (``geardyn.rk``) both call :func:`element_forces`, which dispatches on an
+integer kind to one law per element. Each law returns its analytic partial derivatives.
+
+Parameter vectors (float64):
+
+* ``KIND_CLUTCH`` (Eqs. 3-6): ``[sigma_C, sigma_H, T_Pr1, T_Pr2, phi_Pr, N,
+  k_C(1..N), H(1..N), phi_p(1..N), phi_n(1..N)]`` with ``phi_n`` the magnitudes of the
+  negative transition angles (INTERPRETATION 4). Eq. (6) is implemented as printed
+  (INTERPRETATION 5): past a transition the bracket leaves a constant offset.
+* ``KIND_GEAR`` (Eq. 7a): ``[k_g, b, sigma_g]``; ``sigma_g = inf`` gives the exact
+  piecewise-linear dead zone.
+* ``KIND_CUBIC``: ``[k3]``, ``f = k3 u^3`` (Duffing element for verification).
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+KIND_CLUTCH = 0
+KIND_GEAR = 1
+KIND_CUBIC = 2
+
+
+@njit(cache=True)
+def _switch(s, z):
+    """tanh(s z) and z * d/dz tanh(s z) = s z sech^2(s z); s = inf gives sign(z), 0."""
+    if math.isinf(s):
+        if z > 0.0:
+            return 1.0, 0.0
+        if z < 0.0:
+            return -1.0, 0.0
+        return 0.0, 0.0
+    t = math.tanh(s * z)
+    return t, s * z * (1.0 - t * t)
+
+
+@njit(cache=True)
+def clutch_torque(d, dd, par, T, dT_d, dT_dd):
+    """Clutch torque T_C(delta_1, delta_1') of Eqs. (3)-(6) with its partials.
+
+    T_C = T_SPr + T_S + T_H with delta_1pr = delta_1 - phi_Pr, for every sample of
+    ``d`` (delta_1, rad) and ``dd`` (its rate, rad/s); results written into T, dT_d, dT_dd.
+    """
+    sC = par[0]
+    sH = par[1]
+    T1 = par[2]
+    T2 = par[3]
+    phPr = par[4]
+    N = int(par[5])
+    k = par[6:6 + N]
+    H = par[6 + N:6 + 2 * N]
+    php = par[6 + 2 * N:6 + 3 * N]
+    phn = par[6 + 3 * N:6 + 4 * N]
+    for j in range(d.shape[0]):
+        x = d[j] - phPr
+        # Eq. (4a): preload
+        t0, _ = _switch(sC, x)
+        g0 = sC * (1.0 - t0 * t0) if not math.isinf(sC) else 0.0
+        tq = 0.5 * T1 * (t0 + 1.0) + 0.5 * T2 * (1.0 - t0)
+        dq = 0.5 * (T1 - T2) * g0
+        # Eq. (5a): stiffness
+        tq += k[0] * x
+        dq += k[0]
+        # Eq. (6a) first term
+        if math.isinf(sH):
+            h = 1.0 if dd[j] > 0.0 else (-1.0 if dd[j] < 0.0 else 0.0)
+            gh = 0.0
+        else:
+            h = math.tanh(sH * dd[j])
+            gh = sH * (1.0 - h * h)
+        tq += 0.5 * H[N - 1] * h
+        dv = 0.5 * H[N - 1] * gh
+        for i in range(1, N):
+            dk = k[i] - k[i - 1]
+            ap = x - php[i - 1]
+            an = x + phn[i - 1]
+            sp, zp = _switch(sC, ap)
+            sn, zn = _switch(sC, an)
+            # Eq. (5b,c): D_sp = ap (sp + 1), D_sn = an (sn - 1)
+            tq += 0.5 * dk * (ap * (sp + 1.0) - an * (sn - 1.0))
+            dq += 0.5 * dk * ((sp + 1.0) + zp - (sn - 1.0) - zn)
+            # Eq. (6b,c): D_Hp = sp (1 + h), D_Hn = sn (1 - h)
+            dH = 0.25 * (H[i] - H[i - 1])
+            tq += dH * (sp * (1.0 + h) + sn * (1.0 - h))
+            # d sp / dx = zp / ap (= sC sech^2), written without the division
+            gp = sC * (1.0 - sp * sp) if not math.isinf(sC) else 0.0
+            gn = sC * (1.0 - sn * sn) if not math.isinf(sC) else 0.0
+            dq += dH * (gp * (1.0 + h) + gn * (1.0 - h))
+            dv += dH * (sp - sn) * gh
+        T[j] = tq
+        dT_d[j] = dq
+        dT_dd[j] = dv
+
+
+@njit(cache=True)
+def gear_force(rho, par, F, dF):
+    """Gear mesh force F_g(rho) of Eq. (7a) and dF/drho.
+
+    Written as F = k_g/2 [a (1 + tanh(sigma a)) + c (1 - tanh(sigma c))], a = rho - b/2,
+    c = rho + b/2, which equals Eq. (7a) and avoids its cancellation k_g rho - k_g rho.
+    """
+    kg = par[0]
+    hb = 0.5 * par[1]
+    s = par[2]
+    for j in range(rho.shape[0]):
+        a = rho[j] - hb
+        c = rho[j] + hb
+        ta, za = _switch(s, a)
+        tc, zc = _switch(s, c)
+        F[j] = 0.5 * kg * (a * (1.0 + ta) + c * (1.0 - tc))
+        dF[j] = 0.5 * kg * ((1.0 + ta) + za + (1.0 - tc) - zc)
+
+
+@njit(cache=True)
+def cubic_force(u, par, F, dF):
+    """Cubic spring f = k3 u^3 (Duffing verification element)."""
+    k3 = par[0]
+    for j in range(u.shape[0]):
+        F[j] = k3 * u[j] ** 3
+        dF[j] = 3.0 * k3 * u[j] ** 2
+
+
+@njit(cache=True)
+def element_forces(kinds, offsets, pars, u, v, f, dfu, dfv):
+    """All nonlinear element forces at samples: u, v, f, dfu, dfv are (n_el, n_s).
+
+    Element e uses ``pars[offsets[e]:offsets[e + 1]]`` with the law ``kinds[e]``.
+    """
+    for e in range(kinds.shape[0]):
+        p = pars[offsets[e]:offsets[e + 1]]
+        kind = kinds[e]
+        if kind == KIND_CLUTCH:
+            clutch_torque(u[e], v[e], p, f[e], dfu[e], dfv[e])
+        elif kind == KIND_GEAR:
+            gear_force(u[e], p, f[e], dfu[e])
+            dfv[e, :] = 0.0
+        elif kind == KIND_CUBIC:
+            cubic_force(u[e], p, f[e], dfu[e])
+            dfv[e, :] = 0.0
+
+
+def clutch_pars(params) -> np.ndarray:
+    """Parameter vector of :func:`clutch_torque` from :class:`geardyn.Parameters`."""
+    p = params
+    return np.array([p.sigma_C, p.sigma_H, p.T_Pr1, p.T_Pr2, p.phi_Pr, p.n_stages,
+                     *p.k_C, *p.H, *p.phi_p, *p.phi_n], dtype=np.float64)
+
+
+def gear_pars(params) -> np.ndarray:
+    """Parameter vector of :func:`gear_force` from :class:`geardyn.Parameters`."""
+    return np.array([params.k_g, params.b, params.sigma_g], dtype=np.float64)
+
+
+def evaluate(kind, par, u, v=None):
+    """Convenience wrapper for one law on 1-D samples: returns (f, df/du, df/dv)."""
+    u = np.ascontiguousarray(u, dtype=np.float64).reshape(1, -1)
+    v = np.zeros_like(u) if v is None else np.ascontiguousarray(v, dtype=np.float64).reshape(1, -1)
+    f, fu, fv = np.empty_like(u), np.empty_like(u), np.empty_like(u)
+    par = np.ascontiguousarray(par, dtype=np.float64)
+    element_forces(np.array([kind], dtype=np.int64), np.array([0, par.size], dtype=np.int64),
+                   par, u, v, f, fu, fv)
+    return f[0], fu[0], fv[0]
