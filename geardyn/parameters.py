@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import numbers
 from pathlib import Path
 
 DATA_FILE = Path(__file__).with_name("data") / "paper_tables.json"
@@ -59,7 +60,8 @@ class Parameters:
     H: tuple
     phi_p: tuple
     phi_n: tuple  # magnitudes, INTERPRETATION 4
-    # smoothing factors and backlash (Section 2 text, INTERPRETATION 8)
+    # smoothing factors and backlash (Section 2 text, INTERPRETATION 8); a smoothing
+    # factor may be math.inf, which makes that law exactly piecewise-linear
     sigma_C: float
     sigma_H: float
     sigma_g: float
@@ -191,6 +193,9 @@ def _build(raw: dict, changes: dict) -> Parameters:
             seq = list(raw[field])
             seq[idx] = value
             raw[field] = tuple(seq)
+        elif key == "case":
+            raise ValueError("case: the drag case cannot be overridden (it would relabel the "
+                             "loads without changing them); use paper_parameters(case=...)")
         elif key in names and key not in ("T_DVE2_given", "T_DVE2_table"):
             raw[key] = tuple(value) if isinstance(value, list) else value
         else:
@@ -203,7 +208,10 @@ def _build(raw: dict, changes: dict) -> Parameters:
     else:
         raw["T_DVE2_given"] = False
         tmp = dict(raw, T_DVE2=0.0)
-        raw["T_DVE2"] = closing_T_DVE2(_Obj(tmp))
+        try:
+            raw["T_DVE2"] = closing_T_DVE2(_Obj(tmp))
+        except (ZeroDivisionError, TypeError):  # bad radius or load: _validate names it
+            raw["T_DVE2"] = math.nan
     return Parameters(**raw)
 
 
@@ -213,17 +221,24 @@ class _Obj:
 
 
 def _finite(name, v):
-    if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+    if not isinstance(v, numbers.Real) or isinstance(v, bool) or not math.isfinite(v):
         raise ValueError(f"{name}: must be a finite number, got {v!r}")
 
 
 def _validate(p: Parameters) -> None:
     for name in ("I_f", "I_h", "I_ie", "I_ou", "I_OG", "I_VE2", "k_i", "k_VE2", "k_g",
-                 "R_ie", "R_oe", "R_iu", "R_ou", "b", "sigma_C", "sigma_H", "sigma_g", "f_n"):
+                 "R_ie", "R_oe", "R_iu", "R_ou", "b", "f_n"):
         v = getattr(p, name)
         _finite(name, v)
         if v <= 0:
             raise ValueError(f"{name}: must be positive, got {v!r}")
+    for name in ("sigma_C", "sigma_H", "sigma_g"):
+        # +inf is allowed: the kernels then use the exact piecewise-linear law
+        v = getattr(p, name)
+        if (not isinstance(v, numbers.Real) or isinstance(v, bool) or math.isnan(v)
+                or v <= 0):
+            raise ValueError(f"{name}: smoothing factor must be a positive number "
+                             f"(math.inf for the exact piecewise law), got {v!r}")
     for name in ("T_Pr1", "T_Pr2", "phi_Pr", "T_m", "T_p", "phi_E", "T_Di", "T_Do", "T_Du",
                  "T_DVE2"):
         _finite(name, getattr(p, name))

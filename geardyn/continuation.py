@@ -1,0 +1,423 @@
+"""Pseudo-arclength continuation of HBM solutions in the excitation frequency.
+
+Unknowns y = [X (harmonics, H n), lam] with lam = w / omega_ref (the normalised frequency
+w_bar). In scaled unknowns z = [X / x_scale, lam / lam_scale] the branch is followed by
+
+    predictor   z_p = z_i + ds t_i,            t_i = unit tangent: [J_z] t = 0, t.t_{i-1} > 0
+    corrector   R(z) = 0,  t_i . (z - z_p) = 0     (Newton, geardyn.newton)
+
+Step control: ds grows by up to 2x when the corrector needs few iterations and is halved
+on failure (no convergence, or a turn of the tangent by more than ``max_angle``) down to
+``ds_min``, where the continuation stops and says so. A fold is flagged where the
+lam-component of the tangent changes sign. Hill stability (geardyn.hill) is computed at
+every point when ``stability=True``; period-doubling (a real multiplier crossing -1),
+branch points (+1 without a fold) and Neimark-Sacker crossings are flagged from it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from . import hbm, hill
+from .newton import newton
+
+
+@dataclasses.dataclass
+class Branch:
+    system: object
+    basis: hbm.HarmonicBasis
+    lam: list = dataclasses.field(default_factory=list)        # w_bar at each point
+    X: list = dataclasses.field(default_factory=list)          # (H, n) harmonics
+    tangent: list = dataclasses.field(default_factory=list)
+    iterations: list = dataclasses.field(default_factory=list)
+    exponents: list = dataclasses.field(default_factory=list)
+    stable: list = dataclasses.field(default_factory=list)
+    fold: list = dataclasses.field(default_factory=list)
+    bifurcation: list = dataclasses.field(default_factory=list)  # "", "pd", "bp", "ns"
+    stop_reason: str = ""
+    completed: bool = False
+    seconds: float = 0.0
+    param_name: str = "wbar"
+    extra: dict = dataclasses.field(default_factory=dict)
+    requested: hbm.HarmonicBasis | None = None   # the (nmax, eta) asked for
+
+    @property
+    def reduced(self) -> bool:
+        """True when the branch was computed in the sub-harmonic-free (eta = 1) subspace."""
+        return self.requested is not None and self.requested.eta != self.basis.eta
+
+    def harmonics(self, i, requested=True):
+        """Harmonics at point i, in the requested (nmax, eta) layout unless requested=False."""
+        X = self.X[i]
+        if not requested or not self.reduced:
+            return X.copy()
+        full = np.zeros((self.requested.H, X.shape[1]))
+        eta = self.requested.eta
+        full[0] = X[0]
+        for k in range(1, self.basis.nmax + 1):
+            full[2 * k * eta - 1] = X[2 * k - 1]
+            full[2 * k * eta] = X[2 * k]
+        return full
+
+    def __len__(self):
+        return len(self.lam)
+
+    def omega(self, i):
+        return self.lam[i] * self.system.omega_ref if self.param_name == "wbar" else self.extra["omega"]
+
+    def time(self, i, output="d4", n_samples=1024):
+        """One base period of an output (system units) at point i, sampled uniformly."""
+        x = hbm.time_samples(self.basis, self.X[i], n_samples)
+        return x @ self.system.output(output)
+
+    def stats(self, output="d4", n_samples=1024):
+        """(max, mean, min) of an output along the branch: array (len, 3), system units."""
+        vec = self.system.output(output)
+        E = self.basis.synthesis(2 * np.pi * np.arange(n_samples) / n_samples)
+        out = np.empty((len(self), 3))
+        for i, X in enumerate(self.X):
+            s = E @ (X @ vec)
+            out[i] = s.max(), X[0] @ vec, s.min()
+        return out
+
+
+def _scales(sys, basis, lam_scale):
+    return np.concatenate([np.tile(sys.x_scale, basis.H), [lam_scale]])
+
+
+def static_solution(sys, x0=None, tol=1e-10):
+    """Equilibrium K x + W^T f(W x, 0) = F0 by Newton, started at ``x0`` (default +x_scale)."""
+    x0 = sys.x_scale.copy() if x0 is None else np.asarray(x0, float)
+
+    def fun(x):
+        f, fu, _ = sys.nonlinear(x[:, None], np.zeros((sys.n, 1)))
+        R = sys.K @ x + sys.W.T @ f[:, 0] - sys.F0
+        J = sys.K + sys.W.T @ (fu[:, 0, None] * sys.W)
+        return R, J, None
+
+    s_r = np.abs(fun(x0)[1]) @ sys.x_scale + np.abs(sys.F0) + 1e-300
+    res = newton(fun, x0, sys.x_scale, s_r, tol_r=tol, tol_x=tol, max_iter=60)
+    if not res.converged:
+        raise RuntimeError(f"static equilibrium not found: {res.reason} (residual {res.residual:.3g})")
+    return res.y
+
+
+def linear_guess(sys, basis, w, x_static):
+    """Harmonics of the response of the system linearised at ``x_static`` (H x n)."""
+    f, fu, fv = sys.nonlinear(x_static[:, None], np.zeros((sys.n, 1)))
+    Kt = sys.K + sys.W.T @ (fu[:, 0, None] * sys.W)
+    Ct = sys.C + sys.W.T @ (fv[:, 0, None] * sys.W)
+    F = basis.forcing(sys)
+    X = np.zeros((basis.H, sys.n))
+    X[0] = x_static
+    Wb = w / basis.eta
+    for k in range(1, basis.nmax + 1):
+        Fk = F[2 * k - 1] - 1j * F[2 * k]          # F cos + G sin = Re[(F - iG) e^{ikWt}]
+        if not np.any(Fk):
+            continue
+        Z = Kt - (k * Wb) ** 2 * sys.M + 1j * k * Wb * Ct
+        Xk = np.linalg.solve(Z, Fk)
+        X[2 * k - 1] = Xk.real
+        X[2 * k] = -Xk.imag
+    return X
+
+
+class _Problem:
+    """R(z) and its Jacobian in scaled unknowns for a fixed or free lam."""
+
+    def __init__(self, sys, basis, s):
+        self.sys, self.basis, self.s = sys, basis, s
+        self.Fhat = basis.forcing(sys)
+        self.m = basis.H * sys.n
+
+    def eval(self, y):
+        X = y[:self.m].reshape(self.basis.H, self.sys.n)
+        w = y[self.m] * self.sys.omega_ref
+        R, J, Jw, aux = hbm.residual(self.sys, self.basis, X, w, self.Fhat)
+        Jl = Jw * self.sys.omega_ref
+        return R, np.column_stack([J, Jl]), aux
+
+
+def _tangent(Jfull_scaled, t_prev):
+    """Unit null vector of the scaled (m x m+1) Jacobian, oriented along t_prev."""
+    m = Jfull_scaled.shape[0]
+    A = np.vstack([Jfull_scaled, t_prev[None, :]])
+    rhs = np.zeros(m + 1)
+    rhs[-1] = 1.0
+    t = np.linalg.solve(A, rhs)
+    t /= np.linalg.norm(t)
+    if t @ t_prev < 0:
+        t = -t
+    return t
+
+
+def solve_and_continue(sys, w_start, w_end, nmax, eta=1, nt=None, X0=None, stability=True,
+                       ds=0.05, ds_min=1e-5, ds_max=0.5, lam_scale=0.01, max_points=3000,
+                       tol=1e-6, max_iter=20, target_iter=4, max_angle=0.35, symmetry=True,
+                       progress=None):
+    """Trace the HBM response branch from w_bar = ``w_start`` towards ``w_end``.
+
+    ``w_start``/``w_end`` are normalised frequencies (w / sys.omega_ref). ``X0`` (H x n, or
+    any smaller harmonic set to be padded) is the initial guess at w_start; default: the
+    response of the system linearised at its static equilibrium. Returns a :class:`Branch`
+    with ``completed`` True only if w_end was reached; otherwise ``stop_reason`` says why.
+    """
+    t0 = time.perf_counter()
+    for name, v in (("w_start", w_start), ("w_end", w_end)):
+        if not np.isfinite(v) or v <= 0:
+            raise ValueError(f"{name}: must be a positive finite normalised frequency, got {v!r}")
+    if w_start == w_end:
+        raise ValueError("w_end: must differ from w_start")
+    basis = hbm.HarmonicBasis(nmax, eta, nt)
+    n = sys.n
+    if X0 is None:
+        X0 = linear_guess(sys, basis, w_start * sys.omega_ref, static_solution(sys))
+    X0 = _pad(np.asarray(X0, float), basis.H, n)
+    requested = basis
+    if symmetry and eta > 1 and _is_T_periodic(X0, basis):
+        # A guess without sub-harmonics stays without them (the residual of a T-periodic X
+        # has none and Newton adds none): the branch is exactly the eta = 1 branch with
+        # nmax // eta harmonics, computed so at 1/eta^3 of the cost. Its Hill exponents
+        # (mod i w) hold every Floquet exponent of the T-periodic orbit, period-doubling
+        # (multiplier -1 over T) included.
+        basis = hbm.HarmonicBasis(nmax // eta, 1, None if nt is None else nt // eta)
+        X0 = _subharmonic_free(X0, requested)
+    H = basis.H
+    m = n * H
+    direction = 1.0 if w_end > w_start else -1.0
+    s = _scales(sys, basis, lam_scale)
+    prob = _Problem(sys, basis, s)
+    # residual scale: row norms of the scaled Jacobian at the start, fixed along the branch
+    y = np.concatenate([X0.reshape(-1), [w_start]])
+    R, Jf, _ = prob.eval(y)
+    s_r = np.max(np.abs(Jf[:, :m] * s[None, :m]), axis=1) + 1e-300
+    br = Branch(sys, basis, requested=requested)
+
+    def fixed(yv):
+        R, Jf, aux = prob.eval(np.concatenate([yv, [w_start]]))
+        return R, Jf[:, :m], aux
+
+    res = newton(fixed, y[:m], s[:m], s_r, tol_r=tol, tol_x=tol, max_iter=4 * max_iter)
+    if not res.converged:
+        br.stop_reason = (f"no HBM solution at the start w_bar={w_start}: {res.reason} "
+                          f"(scaled residual {res.residual:.2e})")
+        br.seconds = time.perf_counter() - t0
+        return br
+    y = np.concatenate([res.y, [w_start]])
+    R, Jf, aux = prob.eval(y)
+    t_prev = np.zeros(m + 1)
+    t_prev[-1] = direction
+    tan = _tangent((Jf / s_r[:, None]) * s[None, :], t_prev)
+    _record(br, y, tan, res.iterations, aux, Jf, stability)
+
+    s_r_aug = np.concatenate([s_r, [1.0]])
+
+    def corrector(y, zt, ds):
+        """One predictor-corrector step along zt; (y_new, t_new, result) or None."""
+        lam = y[-1]
+        yp = y + ds * zt * s
+        if (yp[-1] - w_end) * direction > 0 and zt[-1] * direction > 0:
+            # land exactly on w_end
+            def fun(yv):
+                R, Jf, aux = prob.eval(np.concatenate([yv, [w_end]]))
+                return R, Jf[:, :m], aux
+            res = newton(fun, y[:m] + (yp[:m] - y[:m]) * (w_end - lam) / (yp[-1] - lam),
+                         s[:m], s_r, tol_r=tol, tol_x=tol, max_iter=max_iter)
+            ynew = np.concatenate([res.y, [w_end]]) if res.converged else None
+        else:
+            def fun(yv):
+                R, Jf, aux = prob.eval(yv)
+                g = zt @ ((yv - yp) / s)
+                return np.concatenate([R, [g]]), np.vstack([Jf, (zt / s)[None, :]]), aux
+            res = newton(fun, yp, s, s_r_aug, tol_r=tol, tol_x=tol, max_iter=max_iter)
+            ynew = res.y if res.converged else None
+        if ynew is None:
+            return None, None, res
+        R, Jf, aux = prob.eval(ynew)
+        tnew = _tangent((Jf / s_r[:, None]) * s[None, :], zt)
+        if np.arccos(np.clip(tnew @ zt, -1, 1)) > max_angle and ds > 2 * ds_min:
+            return None, None, res
+        return ynew, tnew, (res, Jf, aux)
+
+    while len(br) < max_points:
+        if (y[-1] - w_end) * direction >= 0:
+            br.completed = True
+            br.stop_reason = "reached w_end"
+            break
+        ynew = None
+        last_reason = ""
+        while ds >= ds_min:
+            ynew, tnew, out = corrector(y, tan, ds)
+            if ynew is not None:
+                break
+            last_reason = out.reason
+            ds *= 0.5
+        corner = False
+        if ynew is None and len(br) >= 2:
+            ynew, tnew, out = _corner(prob, y, br, tan, s, s_r, tol, max_iter)
+            corner = ynew is not None
+        if ynew is None:
+            br.stop_reason = (f"step size below ds_min={ds_min} at w_bar={y[-1]:.5f} "
+                              f"(last corrector: {last_reason}; corner rescue found nothing)")
+            break
+        res, Jf, aux = out
+        y, tan = ynew, tnew
+        _record(br, y, tan, res.iterations, aux, Jf, stability)
+        if corner:
+            br.extra.setdefault("corners", []).append(len(br) - 1)
+        if _returns_onto_itself(br, s):
+            br.stop_reason = f"the branch closes onto itself (a loop) at w_bar={y[-1]:.5f}"
+            break
+        if (y[-1] - w_start) * direction < -1e-12 and tan[-1] * direction < 0:
+            br.stop_reason = f"branch turned back out of the range below w_start at w_bar={y[-1]:.5f}"
+            break
+        factor = np.clip(np.sqrt(target_iter / max(res.iterations, 1)), 0.5, 2.0)
+        ds = float(np.clip(ds * factor, ds_min, ds_max))
+        if progress is not None:
+            progress(br)
+    else:
+        br.stop_reason = f"max_points={max_points} reached at w_bar={y[-1]:.5f}"
+    _flag(br)
+    br.seconds = time.perf_counter() - t0
+    return br
+
+
+def _corner(prob, y, br, tan, s, s_r, tol, max_iter):
+    """Rescue at a corner of the branch; (y, tangent, (result, Jf, aux)) or (None, None, None).
+
+    A contact that switches on within a fraction of a time sample turns the branch at a
+    corner (a grazing fold) that no tangent predictor follows. At a fixed frequency a
+    little behind (then ahead of) the last point, Newton is started from extrapolations
+    of the last steps; a solution counts only if it is not on the branch already traced
+    (its distance to the last segments exceeds half its distance to the last point).
+    """
+    m = prob.m
+    x, lam = y[:m], y[-1]
+    old = np.array([np.concatenate([X.reshape(-1), [l]]) / s for X, l in zip(br.X, br.lam)])
+    z = y / s
+
+    def near_old(zc):
+        """Distance from zc to the traced polyline, against half the step from z."""
+        a, b = old[:-1], old[1:]
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", zc - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
+        d = np.linalg.norm(zc - a - t[:, None] * ab, axis=1)
+        return bool(np.any(d < 0.5 * np.linalg.norm(zc - z)))
+
+    back = -np.sign(tan[-1]) or 1.0
+    refs = [br.X[-j].reshape(-1) for j in (2, 3, 5, 9) if len(br) >= j]
+    for sgn in (back, -back):
+        for dl in (1e-6, 1e-5, 1e-4):
+            for xr in refs:
+                for k in (1.0, 3.0):
+                    lam_new = lam + sgn * dl
+
+                    def fun(xv):
+                        R, Jf, aux = prob.eval(np.concatenate([xv, [lam_new]]))
+                        return R, Jf[:, :m], aux
+                    res = newton(fun, x + k * (x - xr), s[:m], s_r, tol_r=tol, tol_x=tol,
+                                 max_iter=max_iter)
+                    if not res.converged:
+                        continue
+                    ynew = np.concatenate([res.y, [lam_new]])
+                    if near_old(ynew / s):
+                        continue
+                    R, Jf, aux = prob.eval(ynew)
+                    step = (ynew - y) / s
+                    t = _tangent((Jf / s_r[:, None]) * s[None, :], step / np.linalg.norm(step))
+                    return ynew, t, (res, Jf, aux)
+    return None, None, None
+
+
+def _returns_onto_itself(br, s, skip=10):
+    """The newest step runs along a part of the branch traced more than ``skip`` points ago.
+
+    True when the new point lies within a tenth of the last step length of an old
+    segment whose direction agrees with the current tangent (cosine > 0.99).
+    """
+    if len(br) <= skip + 2:
+        return False
+    Z = np.array([np.concatenate([X.reshape(-1), [l]]) / s for X, l in zip(br.X, br.lam)])
+    z, step = Z[-1], np.linalg.norm(Z[-1] - Z[-2])
+    a, b = Z[:-skip - 1], Z[1:-skip]
+    ab = b - a
+    L = np.linalg.norm(ab, axis=1)
+    t = np.clip(np.einsum("ij,ij->i", z - a, ab) / np.maximum(L ** 2, 1e-300), 0, 1)
+    d = np.linalg.norm(z - a - t[:, None] * ab, axis=1)
+    cos = (ab @ br.tangent[-1]) / np.maximum(L, 1e-300)
+    return bool(np.any((d < 0.1 * step) & (cos > 0.99)))
+
+
+def _is_T_periodic(X, basis, rtol=1e-12):
+    """No harmonic k with k mod eta != 0 (relative to the largest coefficient)."""
+    k = basis.harmonic_of_row
+    sub = np.abs(X[k % basis.eta != 0]).max(initial=0.0)
+    return sub <= rtol * max(np.abs(X).max(), 1e-300)
+
+
+def _subharmonic_free(X, basis):
+    """Harmonics k = j eta of X (eta basis) as harmonics j of the eta = 1 basis."""
+    eta = basis.eta
+    nr = basis.nmax // eta
+    out = np.zeros((2 * nr + 1, X.shape[1]))
+    out[0] = X[0]
+    for j in range(1, nr + 1):
+        out[2 * j - 1] = X[2 * j * eta - 1]
+        out[2 * j] = X[2 * j * eta]
+    return out
+
+
+def _pad(X0, H, n):
+    X0 = np.atleast_2d(X0)
+    if X0.shape == (H, n):
+        return X0.copy()
+    if X0.ndim == 2 and X0.shape[1] == n:
+        out = np.zeros((H, n))
+        k = min(H, X0.shape[0])
+        out[:k] = X0[:k]
+        return out
+    raise ValueError(f"X0: expected harmonics of shape ({H}, {n}), got {X0.shape}")
+
+
+def _record(br, y, tan, iters, aux, Jf, stability):
+    sys, basis = br.system, br.basis
+    m = sys.n * basis.H
+    br.lam.append(float(y[-1]))
+    br.X.append(y[:m].reshape(basis.H, sys.n).copy())
+    br.tangent.append(tan.copy())
+    br.iterations.append(int(iters))
+    if stability:
+        w = y[-1] * sys.omega_ref
+        ex = hill.floquet_exponents(sys, basis, w, Jf[:, :m], aux[1])
+        br.exponents.append(ex)
+        br.stable.append(hill.is_stable(ex, w, basis.eta))
+    else:
+        br.exponents.append(None)
+        br.stable.append(None)
+
+
+def _flag(br):
+    """Fold (tangent lam-component sign change) and bifurcation flags between points."""
+    nb = len(br)
+    br.fold = [False] * nb
+    br.bifurcation = [""] * nb
+    for i in range(1, nb):
+        if np.sign(br.tangent[i][-1]) != np.sign(br.tangent[i - 1][-1]):
+            br.fold[i] = True
+    if not br.exponents or br.exponents[0] is None:
+        return
+    for i in range(1, nb):
+        if br.stable[i] == br.stable[i - 1] or br.fold[i] or (i + 1 < nb and br.fold[i + 1]):
+            continue
+        j = i if not br.stable[i] else i - 1          # the unstable one of the pair
+        w = br.lam[j] * br.system.omega_ref
+        mu = hill.multipliers(br.exponents[j], w, br.basis.eta)
+        lead = mu[np.argmax(np.abs(mu))]
+        if abs(lead.imag) > 1e-6 * abs(lead):
+            br.bifurcation[i] = "ns"
+        elif lead.real < 0:
+            br.bifurcation[i] = "pd"
+        else:
+            br.bifurcation[i] = "bp"
