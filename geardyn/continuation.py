@@ -28,7 +28,8 @@ from .newton import newton
 class Branch:
     system: object
     basis: hbm.HarmonicBasis
-    lam: list = dataclasses.field(default_factory=list)        # w_bar at each point
+    lam: list = dataclasses.field(default_factory=list)        # w_bar (or the parameter)
+    w: list = dataclasses.field(default_factory=list)          # excitation frequency, rad/s
     X: list = dataclasses.field(default_factory=list)          # (H, n) harmonics
     tangent: list = dataclasses.field(default_factory=list)
     iterations: list = dataclasses.field(default_factory=list)
@@ -65,12 +66,21 @@ class Branch:
         return len(self.lam)
 
     def omega(self, i):
-        return self.lam[i] * self.system.omega_ref if self.param_name == "wbar" else self.extra["omega"]
+        """Excitation frequency (rad/s) at point i."""
+        return self.w[i]
 
     def time(self, i, output="d4", n_samples=1024):
         """One base period of an output (system units) at point i, sampled uniformly."""
         x = hbm.time_samples(self.basis, self.X[i], n_samples)
         return x @ self.system.output(output)
+
+    def d4_time(self, i, n_samples=256):
+        """delta_4(t) in mm over one base period at point i (t from :meth:`period`)."""
+        return self.time(i, "d4", n_samples) * 1e3
+
+    def period(self, i):
+        """The base period 2 pi eta / w (s) of the basis the point was computed in."""
+        return 2 * np.pi * self.basis.eta / self.w[i]
 
     def stats(self, output="d4", n_samples=1024):
         """(max, mean, min) of an output along the branch: array (len, 3), system units."""
@@ -84,6 +94,7 @@ class Branch:
 
 
 def _scales(sys, basis, lam_scale):
+    """Scales of y = [X, p]: x_scale for every harmonic, lam_scale for p."""
     return np.concatenate([np.tile(sys.x_scale, basis.H), [lam_scale]])
 
 
@@ -125,19 +136,58 @@ def linear_guess(sys, basis, w, x_static):
 
 
 class _Problem:
-    """R(z) and its Jacobian in scaled unknowns for a fixed or free lam."""
+    """R(y) and [dR/dX | dR/dp] for y = [X, p] with p = w_bar (frequency continuation)."""
 
-    def __init__(self, sys, basis, s):
-        self.sys, self.basis, self.s = sys, basis, s
+    def __init__(self, sys, basis):
+        self.sys0, self.basis = sys, basis
         self.Fhat = basis.forcing(sys)
         self.m = basis.H * sys.n
+        self.n = sys.n
+
+    def system(self, p):
+        return self.sys0
+
+    def w(self, p):
+        return p * self.sys0.omega_ref
 
     def eval(self, y):
-        X = y[:self.m].reshape(self.basis.H, self.sys.n)
-        w = y[self.m] * self.sys.omega_ref
-        R, J, Jw, aux = hbm.residual(self.sys, self.basis, X, w, self.Fhat)
-        Jl = Jw * self.sys.omega_ref
-        return R, np.column_stack([J, Jl]), aux
+        X = y[:self.m].reshape(self.basis.H, self.n)
+        R, J, Jw, aux = hbm.residual(self.sys0, self.basis, X, self.w(y[self.m]), self.Fhat)
+        return R, np.column_stack([J, Jw * self.sys0.omega_ref]), aux
+
+
+class _ParameterProblem(_Problem):
+    """The same for a model parameter p at a fixed frequency; dR/dp by central differences.
+
+    ``system_of(p)`` builds the System at parameter value p (e.g. a driveline whose modal
+    damping is rebuilt for a changed inertia); dR/dp uses steps of ``rel_step * max(|p|, 1)``.
+    """
+
+    def __init__(self, system_of, basis, w, p0, rel_step=1e-6):
+        super().__init__(system_of(p0), basis)
+        self.system_of, self.w_fixed, self.rel_step = system_of, w, rel_step
+        self._cache = {}
+
+    def system(self, p):
+        p = float(p)
+        if p not in self._cache:
+            if len(self._cache) > 8:
+                self._cache.clear()
+            self._cache[p] = self.system_of(p)
+        return self._cache[p]
+
+    def w(self, p):
+        return self.w_fixed
+
+    def eval(self, y):
+        X = y[:self.m].reshape(self.basis.H, self.n)
+        p = float(y[self.m])
+        sysp = self.system(p)
+        R, J, _, aux = hbm.residual(sysp, self.basis, X, self.w_fixed)
+        h = self.rel_step * max(abs(p), 1.0)
+        Rp = hbm.residual(self.system(p + h), self.basis, X, self.w_fixed, jacobian=False)[0]
+        Rm = hbm.residual(self.system(p - h), self.basis, X, self.w_fixed, jacobian=False)[0]
+        return R, np.column_stack([J, (Rp - Rm) / (2 * h)]), aux
 
 
 def _tangent(Jfull_scaled, t_prev):
@@ -154,63 +204,103 @@ def _tangent(Jfull_scaled, t_prev):
 
 
 def solve_and_continue(sys, w_start, w_end, nmax, eta=1, nt=None, X0=None, stability=True,
-                       ds=0.05, ds_min=1e-5, ds_max=0.5, lam_scale=0.01, max_points=3000,
-                       tol=1e-6, max_iter=20, target_iter=4, max_angle=0.35, symmetry=True,
-                       progress=None):
+                       symmetry=True, **options):
     """Trace the HBM response branch from w_bar = ``w_start`` towards ``w_end``.
 
     ``w_start``/``w_end`` are normalised frequencies (w / sys.omega_ref). ``X0`` (H x n, or
     any smaller harmonic set to be padded) is the initial guess at w_start; default: the
-    response of the system linearised at its static equilibrium. Returns a :class:`Branch`
-    with ``completed`` True only if w_end was reached; otherwise ``stop_reason`` says why.
+    response of the system linearised at its static equilibrium. ``options`` go to the
+    tracer (``ds, ds_min, ds_max, lam_scale, max_points, tol, max_iter, target_iter,
+    max_angle, progress``). Returns a :class:`Branch` with ``completed`` True only if
+    w_end was reached; otherwise ``stop_reason`` says why.
     """
-    t0 = time.perf_counter()
     for name, v in (("w_start", w_start), ("w_end", w_end)):
         if not np.isfinite(v) or v <= 0:
             raise ValueError(f"{name}: must be a positive finite normalised frequency, got {v!r}")
     if w_start == w_end:
         raise ValueError("w_end: must differ from w_start")
     basis = hbm.HarmonicBasis(nmax, eta, nt)
-    n = sys.n
     if X0 is None:
         X0 = linear_guess(sys, basis, w_start * sys.omega_ref, static_solution(sys))
+    basis, requested, X0 = _choose_basis(basis, X0, sys.n, symmetry)
+    br = Branch(sys, basis, requested=requested)
+    return _trace(_Problem(sys, basis), br, X0, w_start, w_end, stability, **options)
+
+
+def continue_parameter(system_of, p_start, p_end, wbar, X0, nmax, eta=1, nt=None,
+                       stability=True, symmetry=True, param_name="p", **options):
+    """Trace HBM solutions at fixed w_bar while a model parameter p runs p_start -> p_end.
+
+    ``system_of(p)`` returns the System at p; ``X0`` are harmonics of a solution (or a
+    guess) at p_start in the (nmax, eta) layout or the sub-harmonic-free one. Same tracer
+    and options as :func:`solve_and_continue`; ``lam`` of the branch holds p.
+    """
+    for name, v in (("p_start", p_start), ("p_end", p_end), ("wbar", wbar)):
+        if not np.isfinite(v):
+            raise ValueError(f"{name}: must be finite, got {v!r}")
+    if p_start == p_end:
+        raise ValueError("p_end: must differ from p_start")
+    sys0 = system_of(p_start)
+    basis = hbm.HarmonicBasis(nmax, eta, nt)
+    X0 = np.asarray(X0, float)
+    if X0.shape[0] != basis.H and eta > 1 and X0.shape[0] == 2 * (nmax // eta) + 1:
+        X0 = Branch(sys0, hbm.HarmonicBasis(nmax // eta, 1, None if nt is None else nt // eta),
+                    requested=basis, X=[X0]).harmonics(0)
+    basis, requested, X0 = _choose_basis(basis, X0, sys0.n, symmetry)
+    br = Branch(sys0, basis, requested=requested, param_name=param_name)
+    prob = _ParameterProblem(system_of, basis, wbar * sys0.omega_ref, p_start)
+    options.setdefault("lam_scale", 0.01 * max(abs(p_start), abs(p_end)))
+    return _trace(prob, br, X0, p_start, p_end, stability, **options)
+
+
+def _choose_basis(basis, X0, n, symmetry):
     X0 = _pad(np.asarray(X0, float), basis.H, n)
     requested = basis
-    if symmetry and eta > 1 and _is_T_periodic(X0, basis):
+    if symmetry and basis.eta > 1 and _is_T_periodic(X0, basis):
         # A guess without sub-harmonics stays without them (the residual of a T-periodic X
         # has none and Newton adds none): the branch is exactly the eta = 1 branch with
         # nmax // eta harmonics, computed so at 1/eta^3 of the cost. Its Hill exponents
         # (mod i w) hold every Floquet exponent of the T-periodic orbit, period-doubling
         # (multiplier -1 over T) included.
-        basis = hbm.HarmonicBasis(nmax // eta, 1, None if nt is None else nt // eta)
-        X0 = _subharmonic_free(X0, requested)
-    H = basis.H
+        nt = basis.nt // basis.eta
+        reduced = hbm.HarmonicBasis(basis.nmax // basis.eta, 1,
+                                    max(nt, 4 * (basis.nmax // basis.eta) + 1))
+        return reduced, requested, _subharmonic_free(X0, basis)
+    return basis, requested, X0
+
+
+def _trace(prob, br, X0, p_start, p_end, stability, ds=0.05, ds_min=1e-5, ds_max=0.5,
+           lam_scale=0.01, max_points=3000, tol=1e-6, max_iter=20, target_iter=4,
+           max_angle=0.35, progress=None):
+    """The predictor-corrector loop of the module docstring, from (X0, p_start)."""
+    t0 = time.perf_counter()
+    sys, basis = prob.sys0, prob.basis
+    n, H = sys.n, basis.H
     m = n * H
-    direction = 1.0 if w_end > w_start else -1.0
+    name = br.param_name
+    direction = 1.0 if p_end > p_start else -1.0
     s = _scales(sys, basis, lam_scale)
-    prob = _Problem(sys, basis, s)
-    # residual scale: row norms of the scaled Jacobian at the start, fixed along the branch
-    y = np.concatenate([X0.reshape(-1), [w_start]])
+    y = np.concatenate([X0.reshape(-1), [p_start]])
     R, Jf, _ = prob.eval(y)
+    # residual scale: row norms of the scaled Jacobian at the start, fixed along the branch
     s_r = np.max(np.abs(Jf[:, :m] * s[None, :m]), axis=1) + 1e-300
-    br = Branch(sys, basis, requested=requested)
 
     def fixed(yv):
-        R, Jf, aux = prob.eval(np.concatenate([yv, [w_start]]))
+        R, Jf, aux = prob.eval(np.concatenate([yv, [p_start]]))
         return R, Jf[:, :m], aux
 
     res = newton(fixed, y[:m], s[:m], s_r, tol_r=tol, tol_x=tol, max_iter=4 * max_iter)
     if not res.converged:
-        br.stop_reason = (f"no HBM solution at the start w_bar={w_start}: {res.reason} "
+        br.stop_reason = (f"no HBM solution at the start {name}={p_start}: {res.reason} "
                           f"(scaled residual {res.residual:.2e})")
         br.seconds = time.perf_counter() - t0
         return br
-    y = np.concatenate([res.y, [w_start]])
+    y = np.concatenate([res.y, [p_start]])
     R, Jf, aux = prob.eval(y)
     t_prev = np.zeros(m + 1)
     t_prev[-1] = direction
     tan = _tangent((Jf / s_r[:, None]) * s[None, :], t_prev)
-    _record(br, y, tan, res.iterations, aux, Jf, stability)
+    _record(br, prob, y, tan, res.iterations, aux, Jf, stability)
 
     s_r_aug = np.concatenate([s_r, [1.0]])
 
@@ -218,14 +308,14 @@ def solve_and_continue(sys, w_start, w_end, nmax, eta=1, nt=None, X0=None, stabi
         """One predictor-corrector step along zt; (y_new, t_new, result) or None."""
         lam = y[-1]
         yp = y + ds * zt * s
-        if (yp[-1] - w_end) * direction > 0 and zt[-1] * direction > 0:
-            # land exactly on w_end
+        if (yp[-1] - p_end) * direction > 0 and zt[-1] * direction > 0:
+            # land exactly on p_end
             def fun(yv):
-                R, Jf, aux = prob.eval(np.concatenate([yv, [w_end]]))
+                R, Jf, aux = prob.eval(np.concatenate([yv, [p_end]]))
                 return R, Jf[:, :m], aux
-            res = newton(fun, y[:m] + (yp[:m] - y[:m]) * (w_end - lam) / (yp[-1] - lam),
+            res = newton(fun, y[:m] + (yp[:m] - y[:m]) * (p_end - lam) / (yp[-1] - lam),
                          s[:m], s_r, tol_r=tol, tol_x=tol, max_iter=max_iter)
-            ynew = np.concatenate([res.y, [w_end]]) if res.converged else None
+            ynew = np.concatenate([res.y, [p_end]]) if res.converged else None
         else:
             def fun(yv):
                 R, Jf, aux = prob.eval(yv)
@@ -237,14 +327,17 @@ def solve_and_continue(sys, w_start, w_end, nmax, eta=1, nt=None, X0=None, stabi
             return None, None, res
         R, Jf, aux = prob.eval(ynew)
         tnew = _tangent((Jf / s_r[:, None]) * s[None, :], zt)
-        if np.arccos(np.clip(tnew @ zt, -1, 1)) > max_angle and ds > 2 * ds_min:
+        if tnew @ ((ynew - y) / s) < 0:
+            # a hairpin: keep moving away from the last point, not back along the branch
+            tnew = -tnew
+        if np.arccos(np.clip(tnew @ zt, -1, 1)) > max_angle:
             return None, None, res
         return ynew, tnew, (res, Jf, aux)
 
     while len(br) < max_points:
-        if (y[-1] - w_end) * direction >= 0:
+        if (y[-1] - p_end) * direction >= 0:
             br.completed = True
-            br.stop_reason = "reached w_end"
+            br.stop_reason = f"reached {name}={p_end}"
             break
         ynew = None
         last_reason = ""
@@ -259,26 +352,26 @@ def solve_and_continue(sys, w_start, w_end, nmax, eta=1, nt=None, X0=None, stabi
             ynew, tnew, out = _corner(prob, y, br, tan, s, s_r, tol, max_iter)
             corner = ynew is not None
         if ynew is None:
-            br.stop_reason = (f"step size below ds_min={ds_min} at w_bar={y[-1]:.5f} "
+            br.stop_reason = (f"step size below ds_min={ds_min} at {name}={y[-1]:.5f} "
                               f"(last corrector: {last_reason}; corner rescue found nothing)")
             break
         res, Jf, aux = out
         y, tan = ynew, tnew
-        _record(br, y, tan, res.iterations, aux, Jf, stability)
+        _record(br, prob, y, tan, res.iterations, aux, Jf, stability)
         if corner:
             br.extra.setdefault("corners", []).append(len(br) - 1)
         if _returns_onto_itself(br, s):
-            br.stop_reason = f"the branch closes onto itself (a loop) at w_bar={y[-1]:.5f}"
+            br.stop_reason = f"the branch closes onto itself (a loop) at {name}={y[-1]:.5f}"
             break
-        if (y[-1] - w_start) * direction < -1e-12 and tan[-1] * direction < 0:
-            br.stop_reason = f"branch turned back out of the range below w_start at w_bar={y[-1]:.5f}"
+        if (y[-1] - p_start) * direction < -1e-12 and tan[-1] * direction < 0:
+            br.stop_reason = f"branch turned back out of the range at {name}={y[-1]:.5f}"
             break
         factor = np.clip(np.sqrt(target_iter / max(res.iterations, 1)), 0.5, 2.0)
         ds = float(np.clip(ds * factor, ds_min, ds_max))
         if progress is not None:
             progress(br)
     else:
-        br.stop_reason = f"max_points={max_points} reached at w_bar={y[-1]:.5f}"
+        br.stop_reason = f"max_points={max_points} reached at {name}={y[-1]:.5f}"
     _flag(br)
     br.seconds = time.perf_counter() - t0
     return br
@@ -381,16 +474,18 @@ def _pad(X0, H, n):
     raise ValueError(f"X0: expected harmonics of shape ({H}, {n}), got {X0.shape}")
 
 
-def _record(br, y, tan, iters, aux, Jf, stability):
-    sys, basis = br.system, br.basis
-    m = sys.n * basis.H
-    br.lam.append(float(y[-1]))
-    br.X.append(y[:m].reshape(basis.H, sys.n).copy())
+def _record(br, prob, y, tan, iters, aux, Jf, stability):
+    basis = br.basis
+    m = prob.m
+    p = float(y[-1])
+    w = prob.w(p)
+    br.lam.append(p)
+    br.w.append(w)
+    br.X.append(y[:m].reshape(basis.H, prob.n).copy())
     br.tangent.append(tan.copy())
     br.iterations.append(int(iters))
     if stability:
-        w = y[-1] * sys.omega_ref
-        ex = hill.floquet_exponents(sys, basis, w, Jf[:, :m], aux[1])
+        ex = hill.floquet_exponents(prob.system(p), basis, w, Jf[:, :m], aux[1])
         br.exponents.append(ex)
         br.stable.append(hill.is_stable(ex, w, basis.eta))
     else:
@@ -412,7 +507,7 @@ def _flag(br):
         if br.stable[i] == br.stable[i - 1] or br.fold[i] or (i + 1 < nb and br.fold[i + 1]):
             continue
         j = i if not br.stable[i] else i - 1          # the unstable one of the pair
-        w = br.lam[j] * br.system.omega_ref
+        w = br.w[j]
         mu = hill.multipliers(br.exponents[j], w, br.basis.eta)
         lead = mu[np.argmax(np.abs(mu))]
         if abs(lead.imag) > 1e-6 * abs(lead):

@@ -1,0 +1,657 @@
+"""The paper's claims: measuring them, judging them, and ``paper_figures/REPORT.md``.
+
+Every quantitative claim of the paper is one row of ``geardyn/data/claims.csv``: id,
+figure, claim, paper value, unit, a machine-readable ``check``, the criterion in words,
+how it is measured, and the notebook run that measures it. Notebooks measure (with the
+helpers below and a :class:`ClaimRecorder`); :func:`evaluate` judges a measured value
+against the row's check, the only place a tolerance is applied:
+
+=====================  ===========================================================
+check                  reproduced when
+=====================  ===========================================================
+``rel:X``              |measured - paper| <= X |paper|
+``abs:X``              |measured - paper| <= X
+``range:A:B``          A <= measured <= B
+``le:X`` / ``lt:X``    measured <= X / measured < X
+``ge:X`` / ``gt:X``    measured >= X / measured > X
+``factor:X``           paper / X <= measured <= paper X
+``equal``              str(measured) == paper value
+``in:a|b``             str(measured) is one of a, b
+``regimes:A:B``        list of regimes never gets worse (none < single < double),
+                       starts at A and ends at B
+``improves``           list of (regime rank, impact length) pairs never gets worse
+                       (lexicographic) and the last is strictly better than the first
+=====================  ===========================================================
+
+A measured value of None (nothing to measure, e.g. no jump found) is "not reproduced";
+an exception while measuring is "error" (a defect of the pipeline, not a result).
+
+Measurement helpers work on the DataFrames of the public API (columns ``wbar`` or
+``ratio``, ``d4_max``, ``d4_mean``, ``d4_min`` in mm, ``stable``, ``regime``, ``jump``,
+``branch``) and contain no physics: they read off jumps, regimes, ranges and
+thresholds from computed results.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import sys
+import traceback
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import io as gio
+
+CLAIMS_FILE = Path(__file__).with_name("data") / "claims.csv"
+REGIME_RANK = {"none": 0, "single": 1, "double": 2}
+STATUSES = ("reproduced", "not reproduced", "not run", "error")
+
+
+# ------------------------------------------------------------------------- claims table
+def load_claims(path=CLAIMS_FILE) -> pd.DataFrame:
+    """The claims table as strings (no value is turned into NaN)."""
+    df = pd.read_csv(path, dtype=str, keep_default_na=False)
+    if df["id"].duplicated().any():
+        raise ValueError(f"claims: duplicated ids {sorted(df.loc[df['id'].duplicated(), 'id'])}")
+    return df
+
+
+def _num(x, what):
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what}: expected a number, got {x!r}") from None
+    return v
+
+
+def evaluate(check: str, paper_value: str, measured) -> str:
+    """'reproduced' or 'not reproduced' for ``measured`` under ``check`` (see module doc).
+
+    Raises ValueError for a malformed check or a measured value of the wrong kind.
+    """
+    if measured is None:
+        return "not reproduced"
+    op, _, arg = check.partition(":")
+    ok: bool
+    if op in ("rel", "abs", "le", "lt", "ge", "gt", "range", "factor"):
+        if isinstance(measured, str):  # e.g. a threshold 'never' / 'whole range'
+            return "not reproduced"
+        m = _num(measured, "measured")
+        if not math.isfinite(m):
+            return "not reproduced"
+        if op == "rel":
+            p = _num(paper_value, "paper_value")
+            ok = abs(m - p) <= _num(arg, check) * abs(p)
+        elif op == "abs":
+            ok = abs(m - _num(paper_value, "paper_value")) <= _num(arg, check)
+        elif op == "le":
+            ok = m <= _num(arg, check)
+        elif op == "lt":
+            ok = m < _num(arg, check)
+        elif op == "ge":
+            ok = m >= _num(arg, check)
+        elif op == "gt":
+            ok = m > _num(arg, check)
+        elif op == "range":
+            lo, _, hi = arg.partition(":")
+            ok = _num(lo, check) <= m <= _num(hi, check)
+        else:  # factor
+            p, f = _num(paper_value, "paper_value"), _num(arg, check)
+            ok = p / f <= m <= p * f
+    elif op == "equal":
+        ok = str(measured) == str(paper_value)
+    elif op == "in":
+        ok = str(measured) in arg.split("|")
+    elif op == "regimes":
+        first, _, last = arg.partition(":")
+        seq = list(measured)
+        for r in seq + [first, last]:
+            if r not in REGIME_RANK:
+                raise ValueError(f"regimes: unknown regime {r!r}")
+        ranks = [REGIME_RANK[r] for r in seq]
+        ok = (len(seq) >= 2 and seq[0] == first and seq[-1] == last
+              and all(b <= a for a, b in zip(ranks, ranks[1:])))
+    elif op == "improves":
+        seq = [tuple(float(v) for v in s) for s in measured]
+        ok = (len(seq) >= 2 and all(b <= a for a, b in zip(seq, seq[1:]))
+              and seq[-1] < seq[0])
+    else:
+        raise ValueError(f"check: unknown operation {check!r}")
+    return "reproduced" if ok else "not reproduced"
+
+
+# ----------------------------------------------------------------------------- recorder
+class ClaimRecorder:
+    """Collects a notebook run's measured claim values and writes ``claims/<run>.json``.
+
+    ``rec.measure(claim_id, fn)`` calls ``fn()`` which returns the measured value or
+    ``(value, details_dict)``; an exception is recorded (with its traceback) as an error
+    and does not stop the notebook. ``rec.save()`` writes the JSON atomically.
+    """
+
+    def __init__(self, out_dir, run: str, quick: bool, notebook: str = "", cache=None,
+                 claims: pd.DataFrame | None = None):
+        self.out_dir = Path(out_dir)
+        self.run = run
+        self.quick = bool(quick)
+        self.notebook = notebook
+        self.cache = cache
+        self.claims = load_claims() if claims is None else claims
+        self.results: dict[str, dict] = {}
+        self.extra: dict = {}
+
+    def _row(self, claim_id):
+        rows = self.claims[self.claims["id"] == claim_id]
+        if rows.empty:
+            raise ValueError(f"claim_id: {claim_id!r} is not in {CLAIMS_FILE.name}")
+        return rows.iloc[0]
+
+    def record(self, claim_id: str, value, details: dict | None = None):
+        self._row(claim_id)
+        self.results[claim_id] = {"id": claim_id, "measured": gio.to_jsonable(value),
+                                  "details": gio.to_jsonable(details or {}), "error": None}
+
+    def measure(self, claim_id: str, fn):
+        """Record ``fn()``; exceptions are recorded as errors (and printed)."""
+        self._row(claim_id)
+        try:
+            out = fn()
+            value, details = out if isinstance(out, tuple) and len(out) == 2 \
+                and isinstance(out[1], dict) else (out, {})
+            self.record(claim_id, value, details)
+        except Exception as exc:  # recorded, surfaced by reproduce.py's exit code
+            tb = traceback.format_exc()
+            print(f"claim {claim_id}: measuring failed: {exc!r}")
+            self.results[claim_id] = {"id": claim_id, "measured": None, "details": {},
+                                      "error": tb}
+        return self.results[claim_id]
+
+    def summary(self) -> pd.DataFrame:
+        """Measured values beside the paper's, with the status each check gives."""
+        rows = []
+        for cid, res in self.results.items():
+            row = self._row(cid)
+            rows.append({"id": cid, "claim": row["claim"], "paper": row["paper_value"],
+                         "criterion": row["criterion"], "measured": format_value(res["measured"]),
+                         "status": status_of(row, res)})
+        return pd.DataFrame(rows)
+
+    def save(self) -> Path:
+        data = {
+            "run": self.run, "notebook": self.notebook, "quick": self.quick,
+            "created": _dt.datetime.now().isoformat(timespec="seconds"),
+            "code_version": gio.code_version(),
+            "python": sys.executable,
+            "cache": self.cache.summary() if self.cache is not None else None,
+            "claims": list(self.results.values()),
+            "extra": gio.to_jsonable(self.extra),
+        }
+        return gio.atomic_write_json(self.out_dir / "claims" / f"{self.run}.json", data)
+
+
+def status_of(row, result) -> str:
+    """Status of one recorded result (dict with measured/error) under its claims row."""
+    if result is None:
+        return "not run"
+    if result.get("error"):
+        return "error"
+    try:
+        return evaluate(row["check"], row["paper_value"], result["measured"])
+    except ValueError:
+        return "error"
+
+
+def format_value(v) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, (list, tuple)):
+        return " → ".join(format_value(x) if not isinstance(x, (list, tuple))
+                          else "(" + ", ".join(format_value(y) for y in x) + ")" for x in v)
+    return str(v)
+
+
+# --------------------------------------------------------------- measurement helpers
+def _stable(df):
+    return df[df["stable"].astype(bool)] if "stable" in df.columns else df
+
+
+def worst_regime(df: pd.DataFrame, stable_only: bool = True):
+    """The most severe impact regime among (stable) rows, or None if there are none."""
+    d = _stable(df) if stable_only else df
+    if d.empty:
+        return None
+    return max(d["regime"], key=lambda r: REGIME_RANK[r])
+
+
+def impact_length(df: pd.DataFrame, x: str = "wbar", stable_only: bool = True) -> float:
+    """Length in ``x`` of the union of segments (consecutive rows in branch order) whose
+    two ends are impacting (regime != none) and, with ``stable_only``, stable."""
+    xs = df[x].to_numpy(float)
+    imp = (df["regime"] != "none").to_numpy()
+    if stable_only and "stable" in df.columns:
+        imp = imp & df["stable"].to_numpy(bool)
+    segs = sorted((min(xs[i], xs[i + 1]), max(xs[i], xs[i + 1]))
+                  for i in range(len(xs) - 1) if imp[i] and imp[i + 1])
+    total, cur = 0.0, None
+    for a, b in segs:
+        if cur is None or a > cur[1]:
+            if cur is not None:
+                total += cur[1] - cur[0]
+            cur = [a, b]
+        else:
+            cur[1] = max(cur[1], b)
+    if cur is not None:
+        total += cur[1] - cur[0]
+    return float(total)
+
+
+def peak_location(df: pd.DataFrame, x: str = "wbar", stable_only: bool = True) -> float:
+    """``x`` at the largest d4_max among (stable) rows."""
+    d = _stable(df) if stable_only else df
+    if d.empty:
+        raise ValueError("peak_location: no stable rows")
+    return float(d[x].iloc[int(np.argmax(d["d4_max"].to_numpy(float)))])
+
+
+def excursions(df: pd.DataFrame, b_mm: float, stable_only: bool = True):
+    """(max d4_max - b/2, b/2 - min d4_min) in mm over (stable) rows."""
+    d = _stable(df) if stable_only else df
+    return (float(d["d4_max"].max() - 0.5 * b_mm), float(0.5 * b_mm - d["d4_min"].min()))
+
+
+def sweep_jumps(df: pd.DataFrame, x: str = "wbar") -> list[dict]:
+    """Jumps of a monotonic sweep in sweep order: {'at', 'direction', 'from', 'to'}.
+
+    Uses the ``jump`` column (True on the row where the sweep lands on another branch);
+    ``at`` is the midpoint of that row and the previous one, ``direction`` 'up' when
+    d4_max increases.
+    """
+    if "jump" not in df.columns:
+        raise ValueError("sweep_jumps: the sweep has no 'jump' column; use detect_jumps")
+    xs, y = df[x].to_numpy(float), df["d4_max"].to_numpy(float)
+    out = []
+    for i in np.flatnonzero(df["jump"].to_numpy(bool)):
+        if i == 0:
+            continue
+        out.append({"at": float(0.5 * (xs[i - 1] + xs[i])), "direction": "up" if y[i] > y[i - 1]
+                    else "down", "from": float(xs[i - 1]), "to": float(xs[i]),
+                    "d4_max_before": float(y[i - 1]), "d4_max_after": float(y[i])})
+    return out
+
+
+def detect_jumps(df: pd.DataFrame, x: str = "wbar", fraction: float = 0.2) -> list[dict]:
+    """Jumps of a sampled sweep without a jump flag (e.g. NS): steps of d4_max between
+    consecutive points larger than ``fraction`` of the d4_max range, in sweep order."""
+    xs, y = df[x].to_numpy(float), df["d4_max"].to_numpy(float)
+    if len(y) < 2:
+        return []
+    rng = float(np.nanmax(y) - np.nanmin(y))
+    out = []
+    for i in range(1, len(y)):
+        if rng > 0 and abs(y[i] - y[i - 1]) > fraction * rng:
+            out.append({"at": float(0.5 * (xs[i - 1] + xs[i])), "direction": "up" if y[i] > y[i - 1]
+                        else "down", "from": float(xs[i - 1]), "to": float(xs[i]),
+                        "d4_max_before": float(y[i - 1]), "d4_max_after": float(y[i])})
+    return out
+
+
+def sweep_difference(ns: pd.DataFrame, hbm: pd.DataFrame, exclude=(), window: float = 0.01,
+                     x: str = "wbar"):
+    """Largest |NS - HBM| over max, mean, min at the NS frequencies (HBM sweep
+    interpolated linearly, NS points within ``window`` of an ``exclude`` frequency or
+    not converged left out). Returns (difference mm, number of points compared)."""
+    h = hbm.sort_values(x)
+    hx = h[x].to_numpy(float)
+    keep = np.ones(len(ns), bool)
+    if "converged" in ns.columns:
+        keep &= ns["converged"].to_numpy(bool)
+    nx = ns[x].to_numpy(float)
+    for e in exclude:
+        keep &= np.abs(nx - e) > window
+    keep &= (nx >= hx.min()) & (nx <= hx.max())
+    if not keep.any():
+        return float("nan"), 0
+    diff = 0.0
+    for col in ("d4_max", "d4_mean", "d4_min"):
+        hv = np.interp(nx[keep], hx, h[col].to_numpy(float))
+        diff = max(diff, float(np.max(np.abs(ns[col].to_numpy(float)[keep] - hv))))
+    return diff, int(keep.sum())
+
+
+def superharmonic_share(y, periods: int) -> float:
+    """RMS share of the harmonics above the excitation frequency in samples ``y`` that
+    span exactly ``periods`` excitation periods (uniform sampling, no end point)."""
+    y = np.asarray(y, float)
+    if periods < 1 or y.size < 4 * periods:
+        raise ValueError("superharmonic_share: need whole periods and enough samples")
+    A = np.abs(np.fft.rfft(y - y.mean())) ** 2
+    k = np.arange(A.size)
+    total = A[1:].sum()
+    return float(np.sqrt(A[k > periods].sum() / total)) if total > 0 else 0.0
+
+
+def periodic_difference(a, b, shifts: int = 1) -> float:
+    """min over circular shifts by multiples of len/shifts of max|a - b| (same sampling)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.shape != b.shape:
+        raise ValueError(f"periodic_difference: shapes differ {a.shape} vs {b.shape}")
+    n = a.size
+    return float(min(np.max(np.abs(np.roll(a, s * n // shifts) - b)) for s in range(shifts)))
+
+
+# ------------------------------------------------------------- bifurcation thresholds
+def _crossings(xs, r):
+    """Values (interpolated) where the polyline (xs, ys) crosses x = r."""
+    out = []
+    for i in range(len(xs) - 1):
+        a, b = xs[i], xs[i + 1]
+        if (a - r) * (b - r) < 0 or a == r:
+            t = 0.0 if a == r else (r - a) / (b - a)
+            out.append((i, t))
+    if len(xs) and xs[-1] == r:
+        out.append((len(xs) - 1, 0.0))
+    return out
+
+
+def solutions_at(df: pd.DataFrame, r: float, x: str = "ratio", tol_mm: float = 1e-3):
+    """Distinct solutions at ``x = r``: list of dicts (d4_max, d4_min, impacting, stable).
+
+    Each branch (column ``branch``, rows in branch order) is a polyline in ``x``;
+    every crossing of ``r`` is a solution, interpolated between its two points; solutions
+    closer than ``tol_mm`` in both d4_max and d4_min are one. A segment counts as
+    impacting if either end impacts.
+    """
+    sols = []
+    groups = df.groupby("branch", sort=False) if "branch" in df.columns else [(0, df)]
+    for _, g in groups:
+        xs = g[x].to_numpy(float)
+        mx, mn = g["d4_max"].to_numpy(float), g["d4_min"].to_numpy(float)
+        imp = (g["regime"] != "none").to_numpy()
+        st = g["stable"].to_numpy(bool) if "stable" in g.columns else np.ones(len(g), bool)
+        for i, t in _crossings(xs, r):
+            j = min(i + 1, len(xs) - 1)
+            s = {"d4_max": (1 - t) * mx[i] + t * mx[j], "d4_min": (1 - t) * mn[i] + t * mn[j],
+                 "impacting": bool(imp[i] or (t > 0 and imp[j])),
+                 "stable": bool(st[i] and (t == 0 or st[j]))}
+            if not any(abs(s["d4_max"] - o["d4_max"]) < tol_mm and
+                       abs(s["d4_min"] - o["d4_min"]) < tol_mm for o in sols):
+                sols.append(s)
+            else:
+                for o in sols:
+                    if abs(s["d4_max"] - o["d4_max"]) < tol_mm and \
+                            abs(s["d4_min"] - o["d4_min"]) < tol_mm:
+                        o["impacting"] |= s["impacting"]
+    return sols
+
+
+def threshold(df: pd.DataFrame, condition: str, side: str, x: str = "ratio"):
+    """Ratio beyond which ``condition`` holds everywhere on ``side`` ('above'/'below').
+
+    condition 'single_solution': at most one distinct solution; 'no_impact': no
+    solution impacts. Probes are the midpoints between consecutive distinct ratios;
+    the threshold is the grid ratio between the last failing and first passing probe.
+    Returns a float, 'whole range' (holds at every probe) or 'never' (fails at the
+    range end).
+    """
+    if condition not in ("single_solution", "no_impact"):
+        raise ValueError(f"condition: {condition!r} is not 'single_solution' or 'no_impact'")
+    if side not in ("above", "below"):
+        raise ValueError(f"side: {side!r} is not 'above' or 'below'")
+    grid = np.unique(df[x].to_numpy(float))
+    if grid.size < 2:
+        raise ValueError("threshold: need at least two distinct ratios")
+    probes = 0.5 * (grid[1:] + grid[:-1])
+    ok = []
+    for r in probes:
+        sols = solutions_at(df, r, x)
+        ok.append(len(sols) <= 1 if condition == "single_solution"
+                  else not any(s["impacting"] for s in sols))
+    ok = np.array(ok)
+    if side == "below":
+        ok, grid_o = ok[::-1], grid[::-1]
+    else:
+        grid_o = grid
+    if ok.all():
+        return "whole range"
+    if not ok[-1]:
+        return "never"
+    last_fail = int(np.flatnonzero(~ok)[-1])
+    return float(grid_o[last_fail + 1])
+
+
+# --------------------------------------------------------------------------- the report
+def collect_results(out_dir) -> dict:
+    """run -> content of ``claims/<run>.json`` for every run recorded in ``out_dir``."""
+    out = {}
+    for f in sorted((Path(out_dir) / "claims").glob("*.json")):
+        try:
+            out[f.stem] = json.loads(f.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            out[f.stem] = {"run": f.stem, "claims": [], "unreadable": repr(exc)}
+    return out
+
+
+def claims_status(out_dir, claims: pd.DataFrame | None = None) -> pd.DataFrame:
+    """One row per claim: paper, measured, status and where it was measured."""
+    claims = load_claims() if claims is None else claims
+    results = collect_results(out_dir)
+    version = gio.code_version()
+    by_id = {}
+    for run, data in results.items():
+        for res in data.get("claims", []):
+            by_id[res["id"]] = (run, data, res)
+    rows = []
+    for _, row in claims.iterrows():
+        run, data, res = by_id.get(row["id"], (row["run"], None, None))
+        st = status_of(row, res)
+        where = ""
+        if data is not None:
+            where = f"{run} {data.get('created', '')}" + (" quick" if data.get("quick") else "")
+            if data.get("code_version") != version:
+                where += " (stale: code changed since)"
+        rows.append({"id": row["id"], "figure": row["figure"], "claim": row["claim"],
+                     "paper": row["paper_value"] + (f" {row['unit']}" if row["unit"] not in
+                                                    ("", "-") and _is_number(row["paper_value"])
+                                                    else ""),
+                     "criterion": row["criterion"],
+                     "measured": format_value(res["measured"]) if res else "—",
+                     "status": st, "measured_in": where, "run": run,
+                     "error": (res or {}).get("error")})
+    return pd.DataFrame(rows)
+
+
+def _is_number(s) -> bool:
+    try:
+        float(s)
+        return True
+    except ValueError:
+        return False
+
+
+def _md_escape(s) -> str:
+    return str(s).replace("|", "\\|").replace("\n", " ")
+
+
+def _fmt_seconds(s):
+    if s is None or not isinstance(s, (int, float)) or not math.isfinite(s):
+        return "—"
+    if s < 60:
+        return f"{s:.1f} s"
+    if s < 7200:
+        return f"{int(s // 60)} min {s % 60:.0f} s"
+    return f"{s / 3600:.2f} h"
+
+
+FIGURE_CAPTIONS = {
+    "fig02": "Fig. 2: (a) clutch torque T_C against delta_1pr with its hysteresis loop; "
+             "(b) gear mesh force against rho with +-b/2",
+    "fig03": "Fig. 3: HBM (N_max = 6, eta = 2) against NS up/down sweeps, frequency domain",
+    "fig04": "Fig. 4: HBM against NS time histories of delta_4 at omega_bar = 0.93",
+    "fig05": "Fig. 5: HBM with N_max = 1, 3, 6 (eta = 1) and N_max = 6, eta = 2",
+    "fig06": "Fig. 6: drag torque Cases I-IV (zeta = 0.02)",
+    "fig07": "Fig. 7: damping ratio zeta = 0.013, 0.015, 0.02",
+    "fig08": "Fig. 8: clutch stiffness k_C4 = 1838, 1562.3, 1279.2 Nm/rad",
+    "fig09": "Fig. 9: flywheel inertia I_f = 0.1376, 0.1433, 0.1434 kg m^2",
+    "fig10": "Fig. 10: unloaded-gear inertia I_ou = 5.23e-4, 4.97e-4, 4.61e-4 kg m^2",
+    "fig11": "Fig. 11: bifurcation diagram, T_Du/T_Dun at omega_bar = 0.9",
+    "fig12": "Fig. 12: bifurcation diagram, zeta/zeta_n",
+    "fig13": "Fig. 13: bifurcation diagram, k_C4/k_C4n",
+    "fig14": "Fig. 14: bifurcation diagram, I_f/I_fn",
+    "fig15": "Fig. 15: bifurcation diagram, I_ou/I_oun",
+}
+
+PAPER_HBM_SECONDS = 89.0
+PAPER_NS_SECONDS = 3 * 3600.0
+
+
+def timing_table(out_dir) -> str:
+    """Markdown timing table from ``timing.json`` (written by notebook 02)."""
+    f = Path(out_dir) / "timing.json"
+    lines = ["| | paper (Yoon & Kim 2015) | geardyn, this machine |", "|---|---|---|"]
+    if not f.exists():
+        lines += [f"| HBM frequency response | {_fmt_seconds(PAPER_HBM_SECONDS)} | not run |",
+                  f"| NS frequency response | {_fmt_seconds(PAPER_NS_SECONDS)} | not run |",
+                  f"| NS / HBM | {PAPER_NS_SECONDS / PAPER_HBM_SECONDS:.0f} | not run |"]
+        return "\n".join(lines) + "\n"
+    t = json.loads(f.read_text(encoding="utf-8"))
+    h, n = t.get("hbm_seconds"), t.get("ns_seconds")
+    ratio = n / h if isinstance(h, (int, float)) and isinstance(n, (int, float)) and h > 0 \
+        else None
+    lines += [f"| HBM frequency response | {_fmt_seconds(PAPER_HBM_SECONDS)} | "
+              f"{_fmt_seconds(h)} |",
+              f"| NS frequency response | {_fmt_seconds(PAPER_NS_SECONDS)} | {_fmt_seconds(n)} |",
+              f"| NS / HBM | {PAPER_NS_SECONDS / PAPER_HBM_SECONDS:.0f} | "
+              f"{format_value(ratio) if ratio is not None else '—'} |"]
+    notes = t.get("notes", "")
+    return "\n".join(lines) + "\n\n" + (notes + "\n" if notes else "")
+
+
+def write_report(out_dir, runs: list[dict] | None = None) -> Path:
+    """Write ``<out_dir>/REPORT.md``: runs, claims with status, timing, figures, tables.
+
+    ``runs`` (from reproduce.py) describes the notebook runs of this invocation:
+    dicts with run, notebook, status ('ok', 'failed', 'up to date'), seconds, error.
+    """
+    from . import __version__
+    out_dir = Path(out_dir)
+    st = claims_status(out_dir)
+    counts = st["status"].value_counts().to_dict()
+    results = collect_results(out_dir)
+    L = ["# Reproduction report: Yoon & Kim, Energies 2015", ""]
+    L.append(f"Generated {_dt.datetime.now().isoformat(timespec='seconds')} by "
+             f"`reproduce.py`, geardyn {__version__}, code version "
+             f"`{gio.code_version()[:12]}`.")
+    L.append("")
+    L.append("Status per claim of the paper (`geardyn/data/claims.csv`): **reproduced** = the "
+             "measured value meets the stated criterion; **not reproduced** = it was measured "
+             "and does not; **not run** = its notebook was not run (or failed before "
+             "measuring); **error** = measuring raised an exception. Criteria are fixed in "
+             "the claims table and were not adjusted to results. Runs marked *quick* use "
+             "coarse grids: their statuses are indicative only.")
+    L.append("")
+    L.append("**Summary:** " + ", ".join(f"{counts.get(s, 0)} {s}" for s in STATUSES)
+             + f" (of {len(st)} claims).")
+    L.append("")
+    if runs:
+        L += ["## Notebook runs (this invocation)", "",
+              "| run | notebook | status | wall time | cache hits / misses | executed copy |",
+              "|---|---|---|---|---|---|"]
+        for r in runs:
+            cache = (results.get(r["run"], {}) or {}).get("cache") or {}
+            hm = f"{cache.get('hits', '—')} / {cache.get('misses', '—')}" if cache else "—"
+            L.append(f"| {r['run']} | {r.get('notebook', '')} | {r['status']} | "
+                     f"{_fmt_seconds(r.get('seconds'))} | {hm} | "
+                     f"[{Path(r.get('output', '')).name}]({r.get('output_rel', '')}) |")
+        failed = [r for r in runs if r["status"] == "failed"]
+        for r in failed:
+            L += ["", f"**{r['run']} failed:**", "", "```", str(r.get("error", ""))[-3000:],
+                  "```"]
+        L.append("")
+    L += ["## Claims", "", "| id | figure | claim | paper | criterion | measured | status | "
+          "measured in |", "|---|---|---|---|---|---|---|---|"]
+    badge = {"reproduced": "✅ reproduced", "not reproduced": "❌ not reproduced",
+             "not run": "⏸ not run", "error": "⚠️ error"}
+    for _, r in st.iterrows():
+        L.append("| " + " | ".join(_md_escape(v) for v in (
+            r["id"], r["figure"], r["claim"], r["paper"], r["criterion"], r["measured"],
+            badge[r["status"]], r["measured_in"])) + " |")
+    errs = st[st["status"] == "error"]
+    for _, r in errs.iterrows():
+        if r["error"]:
+            L += ["", f"**{r['id']}** error:", "", "```", str(r["error"])[-2000:], "```"]
+    L += ["", "## Computation time", "", timing_table(out_dir)]
+    L += ["## Figures", ""]
+    for fig, cap in FIGURE_CAPTIONS.items():
+        png = out_dir / f"{fig}.png"
+        if png.exists():
+            L += [f"### {cap}", "", f"![{fig}]({fig}.png)", "",
+                  f"Files: [{fig}.pdf]({fig}.pdf), data [{fig}.csv]({fig}.csv), settings "
+                  f"[{fig}.json]({fig}.json).", ""]
+        else:
+            L += [f"### {cap}", "", "*not generated yet*", ""]
+    tabs = sorted(out_dir.glob("table*.md"))
+    if tabs:
+        L += ["## Tables", ""]
+        for t in tabs:
+            L += [t.read_text(encoding="utf-8"), ""]
+    return gio.atomic_write_text(out_dir / "REPORT.md", "\n".join(L) + "\n")
+
+
+def parse_report(path) -> pd.DataFrame:
+    """Read the claims table back from a REPORT.md (used by the tests and CI)."""
+    lines = Path(path).read_text(encoding="utf-8").splitlines()
+    start = lines.index("## Claims")
+    rows, header = [], None
+    for line in lines[start + 1:]:
+        if line.startswith("## "):
+            break
+        if not line.startswith("|"):
+            continue
+        cells = [c.strip() for c in _split_row(line)]
+        if header is None:
+            header = cells
+        elif set(line) <= set("|-"):
+            continue
+        else:
+            rows.append(dict(zip(header, cells)))
+    return pd.DataFrame(rows)
+
+
+def _split_row(line: str):
+    cells, cur, esc = [], "", False
+    for ch in line.strip()[1:-1]:
+        if esc:
+            cur += ch
+            esc = False
+        elif ch == "\\":
+            esc = True
+        elif ch == "|":
+            cells.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    cells.append(cur)
+    return cells
+
+
+def exit_problems(out_dir, runs) -> list[str]:
+    """Problems that make reproduce.py exit non-zero: failed runs, claim checks in error."""
+    problems = [f"notebook run {r['run']} failed" for r in runs if r["status"] == "failed"]
+    st = claims_status(out_dir)
+    ran = {r["run"] for r in runs}
+    for _, r in st[(st["status"] == "error") & st["run"].isin(ran)].iterrows():
+        problems.append(f"claim {r['id']}: check errored")
+    return problems
+
+
+__all__ = ["load_claims", "evaluate", "ClaimRecorder", "worst_regime", "impact_length",
+           "peak_location", "excursions", "sweep_jumps", "detect_jumps", "sweep_difference",
+           "superharmonic_share", "periodic_difference", "solutions_at", "threshold",
+           "claims_status", "write_report", "parse_report", "exit_problems"]
