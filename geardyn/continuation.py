@@ -330,7 +330,9 @@ def _trace(prob, br, X0, p_start, p_end, stability, ds=0.05, ds_min=1e-5, ds_max
         if tnew @ ((ynew - y) / s) < 0:
             # a hairpin: keep moving away from the last point, not back along the branch
             tnew = -tnew
-        if np.arccos(np.clip(tnew @ zt, -1, 1)) > max_angle:
+        if np.arccos(np.clip(tnew @ zt, -1, 1)) > max_angle and (
+                ds > 2 * ds_min or _on_traced(br, s, ynew / s, y / s)):
+            # a sharp turn is accepted only at the smallest step and off the traced path
             return None, None, res
         return ynew, tnew, (res, Jf, aux)
 
@@ -388,16 +390,10 @@ def _corner(prob, y, br, tan, s, s_r, tol, max_iter):
     """
     m = prob.m
     x, lam = y[:m], y[-1]
-    old = np.array([np.concatenate([X.reshape(-1), [l]]) / s for X, l in zip(br.X, br.lam)])
     z = y / s
 
     def near_old(zc):
-        """Distance from zc to the traced polyline, against half the step from z."""
-        a, b = old[:-1], old[1:]
-        ab = b - a
-        t = np.clip(np.einsum("ij,ij->i", zc - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
-        d = np.linalg.norm(zc - a - t[:, None] * ab, axis=1)
-        return bool(np.any(d < 0.5 * np.linalg.norm(zc - z)))
+        return _on_traced(br, s, zc, z)
 
     back = -np.sign(tan[-1]) or 1.0
     refs = [br.X[-j].reshape(-1) for j in (2, 3, 5, 9) if len(br) >= j]
@@ -422,6 +418,19 @@ def _corner(prob, y, br, tan, s, s_r, tol, max_iter):
                     t = _tangent((Jf / s_r[:, None]) * s[None, :], step / np.linalg.norm(step))
                     return ynew, t, (res, Jf, aux)
     return None, None, None
+
+
+def _on_traced(br, s, zc, z):
+    """zc (scaled) lies on the traced polyline: closer to it than half its step from z."""
+    old = np.array([np.concatenate([X.reshape(-1), [l]]) / s for X, l in zip(br.X, br.lam)])
+    if len(old) < 2:
+        return False
+    a, b = old[:-1], old[1:]
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", zc - a, ab)
+                / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
+    d = np.linalg.norm(zc - a - t[:, None] * ab, axis=1)
+    return bool(np.any(d < 0.5 * np.linalg.norm(zc - z)))
 
 
 def _returns_onto_itself(br, s, skip=10):

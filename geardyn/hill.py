@@ -75,7 +75,10 @@ def floquet_exponents(sys, basis, w, J, fv, return_all=False):
     k = np.arange(1, N + 1, dtype=float)[:, None]
     total = e0 + ep.sum(axis=0) + em.sum(axis=0)
     centroid = np.abs((k * (ep - em)).sum(axis=0)) / np.maximum(total, 1e-300)
-    pick = np.argsort(centroid, kind="stable")[:2 * n]
+    # exact ties (a heavily truncated basis clips a copy's spectrum back onto k = 0) go
+    # to the representative nearest the real axis
+    score = centroid + 1e-6 * np.abs(lam.imag) / (w / basis.eta)
+    pick = np.argsort(score, kind="stable")[:2 * n]
     sel = lam[pick]
     sel = sel[np.argsort(-sel.real, kind="stable")]
     if return_all:

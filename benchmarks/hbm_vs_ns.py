@@ -1,0 +1,77 @@
+"""HBM against NS on one frequency grid, for N_max = 6, 12, 24 (eta = 2).
+
+Where NS settles on a T-periodic response (converged, multiplicity 1), the HBM solution it
+is compared with is the stable HBM point of the branch closest in (w_bar, d4_max) at that
+w_bar (branch segments bracketing the grid frequency, interpolated linearly). Prints the
+largest and median deviation of d4_max and d4_min (um) per N_max, the number of grid points
+compared, and a JSON summary last. Case IV, zeta = 0.013, w_bar 0.80 ... 1.00.
+
+    python benchmarks/hbm_vs_ns.py [--n 41] [--nmax 6 12 24]
+"""
+import argparse
+import json
+import os
+import sys
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+import geardyn  # noqa: E402
+
+
+def stable_points_at(df, w):
+    """(d4_max, d4_min) of stable branch points interpolated at w_bar = w."""
+    lam = df["wbar"].to_numpy()
+    st = df["stable"].to_numpy(bool)
+    mx, mn = df["d4_max"].to_numpy(), df["d4_min"].to_numpy()
+    out = []
+    for i in range(len(lam) - 1):
+        a, b = lam[i], lam[i + 1]
+        if (a - w) * (b - w) <= 0 and a != b and st[i] and st[i + 1]:
+            t = (w - a) / (b - a)
+            out.append((mx[i] + t * (mx[i + 1] - mx[i]), mn[i] + t * (mn[i + 1] - mn[i])))
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, default=41)
+    ap.add_argument("--nmax", type=int, nargs="+", default=[6, 12, 24])
+    ap.add_argument("--max-points", type=int, default=1500)
+    a = ap.parse_args(argv)
+    p = geardyn.paper_parameters(case="IV", zeta=0.013)
+    grid = np.round(np.linspace(0.80, 1.00, a.n), 6)
+    ns = [geardyn.simulate_sweep(p, grid, "up", progress=False),
+          geardyn.simulate_sweep(p, grid[::-1], "down", progress=False)]
+    summary = {}
+    for nmax in a.nmax:
+        df = geardyn.hbm_response(p, 0.80, 1.00, nmax=nmax, eta=2, max_points=a.max_points)
+        dmax, dmin = [], []
+        for sweep in ns:
+            for _, row in sweep.iterrows():
+                if not row["converged"] or row.get("multiplicity", 1) != 1:
+                    continue
+                cands = stable_points_at(df, row["wbar"])
+                if not cands:
+                    continue
+                j = int(np.argmin([abs(c[0] - row["d4_max"]) for c in cands]))
+                dmax.append(abs(cands[j][0] - row["d4_max"]) * 1e3)
+                dmin.append(abs(cands[j][1] - row["d4_min"]) * 1e3)
+        br = df.attrs["branch"]
+        summary[nmax] = dict(points_compared=len(dmax),
+                             d4_max_dev_um_max=float(np.max(dmax)) if dmax else None,
+                             d4_max_dev_um_median=float(np.median(dmax)) if dmax else None,
+                             d4_min_dev_um_max=float(np.max(dmin)) if dmin else None,
+                             d4_min_dev_um_median=float(np.median(dmin)) if dmin else None,
+                             branch_completed=br.completed, stop_reason=br.stop_reason)
+        s = summary[nmax]
+        print(f"N_max={nmax}: {len(dmax)} NS-periodic grid points; |d4_max| dev max "
+              f"{s['d4_max_dev_um_max']} um (median {s['d4_max_dev_um_median']}), |d4_min| dev max "
+              f"{s['d4_min_dev_um_max']} um (median {s['d4_min_dev_um_median']}); branch "
+              f"completed={br.completed}", flush=True)
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
