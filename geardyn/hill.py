@@ -24,6 +24,17 @@ and 4.5 kHz lie far outside the harmonic window, so no copy of theirs comes near
 axis), and the unsigned centroid sum |k| |Y_k|^2 (the critical mode at a fold is the
 branch tangent, dominated by the forcing harmonic, not by harmonic 0).
 
+Period doubling: a real negative multiplier has Im lambda = W/2 (mod W), so the conjugate
+partner conj(lambda) = lambda - i W of its exponent is a copy of the same exponent, with
+the same |kappa| (conjugation flips the sign of kappa). Past the split of such a pair the
+four most centred eigenvalues are lambda_1, conj(lambda_1), lambda_2, conj(lambda_2) at
+|kappa| = 1/2 (ties): taking 2 of them by |kappa| alone can take lambda_1 twice and miss
+lambda_2 (the unstable one, say). So, walking the eigenvalues by increasing |kappa|, the
+conjugate partner of an exponent already kept is skipped when its multiplier is real
+negative to |sin(Im lambda T_b)| <= TOL_PD. (Too large a TOL_PD only merges a complex
+pair lying within TOL_PD of the negative real axis, which changes its multipliers by at
+most 2 TOL_PD |mu| and never their modulus.)
+
 Floquet multipliers are mu = exp(lambda T_b), T_b = 2 pi eta / w; the solution is stable
 when every selected exponent has Re lambda < tol_re * W.
 """
@@ -33,6 +44,7 @@ import numpy as np
 import scipy.linalg
 
 TOL_RE = 1e-6
+TOL_PD = 1e-2   # a conjugate pair with |sin(Im lambda T_b)| <= TOL_PD, Re mu < 0, is one exponent
 
 
 def hill_matrices(sys, basis, w, J, fv):
@@ -78,12 +90,31 @@ def floquet_exponents(sys, basis, w, J, fv, return_all=False):
     # exact ties (a heavily truncated basis clips a copy's spectrum back onto k = 0) go
     # to the representative nearest the real axis
     score = centroid + 1e-6 * np.abs(lam.imag) / (w / basis.eta)
-    pick = np.argsort(score, kind="stable")[:2 * n]
+    pick = _pick(lam, np.argsort(score, kind="stable"), 2 * n, 2 * np.pi * basis.eta / w)
     sel = lam[pick]
     sel = sel[np.argsort(-sel.real, kind="stable")]
     if return_all:
         return sel, lam, centroid
     return sel
+
+
+def _pick(lam, order, count, T):
+    """The first ``count`` eigenvalues of ``order`` (increasing |kappa|), the conjugate
+    partner of a kept exponent with a real negative multiplier skipped (module docstring);
+    if fewer than ``count`` remain, the skipped ones fill up, in order."""
+    phase = lam.imag * T
+    negative_real = (np.cos(phase) < 0) & (np.abs(np.sin(phase)) <= TOL_PD)
+    pick, skipped = [], []
+    for j in order:
+        if len(pick) == count:
+            break
+        if negative_real[j] and any(abs(lam[j] - np.conj(lam[p])) <= 1e-12 * (abs(lam[p]) + 1.0 / T)
+                                    for p in pick):
+            skipped.append(j)
+            continue
+        pick.append(j)
+    pick += skipped[:count - len(pick)]
+    return np.asarray(pick, dtype=int)
 
 
 def multipliers(exponents, w, eta):
