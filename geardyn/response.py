@@ -124,4 +124,12 @@ def hbm_sweep(params, wbar_start=0.8, wbar_end=1.05, direction="up", nmax=6, eta
     out["branch_index"] = idx
     out.attrs.update(df.attrs)
     out.attrs["direction"] = direction
+    last = int(idx[-1])
+    if last == len(df) - 1:
+        out.attrs["sweep_end"] = "reached the end of the branch"
+    else:
+        out.attrs["sweep_end"] = (
+            f"the sweep stops at w_bar={df['wbar'].iloc[last]:.5f}: the branch loses stability "
+            "there and no stable part of the traced branch continues the sweep (a period "
+            "doubling or a branch not traced)")
     return out
