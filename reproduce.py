@@ -29,6 +29,13 @@ import time
 import traceback
 from pathlib import Path
 
+# The engine solves many small dense problems (Hill eigenproblems of a few hundred
+# unknowns): BLAS threads only add overhead there, and on a loaded 2-core machine they
+# made one 130 x 130 eigenproblem 100x slower (2 s instead of 0.02 s). The notebook
+# kernels inherit this environment; set before numpy is imported anywhere.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 ROOT = Path(__file__).resolve().parent
 NOTEBOOK_DIR = ROOT / "notebooks"
 
@@ -59,9 +66,9 @@ RUNS = (
         ("fig02", "tables", "table1", "table2", "table3", "table4", "frequencies"), 0.1,
         tuple(f"table{i}.{e}" for i in (1, 2, 3, 4) for e in ("csv", "md"))
         + ("natural_frequencies.csv",)),
-    Run("fig03", "02_fig03_fig04_hbm_vs_ns.ipynb", {}, ("fig03", "fig04", "timing"), 10.0,
+    Run("fig03", "02_fig03_fig04_hbm_vs_ns.ipynb", {}, ("fig03", "fig04", "timing"), 4.0,
         ("fig04.png", "timing.json")),
-    Run("fig05", "03_fig05_harmonics.ipynb", {}, ("fig05",), 3.0),
+    Run("fig05", "03_fig05_harmonics.ipynb", {}, ("fig05",), 4.0, ("fig05_convergence.csv",)),
     Run("fig06", PARAM_STUDY, dict(
         figure="fig06", study="case", values=["I", "II", "III", "IV"],
         labels=["Case I", "Case II", "Case III", "Case IV"], zeta=0.02, case="IV"),

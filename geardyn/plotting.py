@@ -47,6 +47,8 @@ NOMINAL_LABELS = {
     "I_f": r"$I_{fn}$",
     "I_ou": r"$I_{oun}$",
 }
+SYMBOLS = {"T_Du": r"$T_{Du}$", "zeta": r"$\zeta$", "k_C4": r"$k_{C4}$", "I_f": r"$I_f$",
+           "I_ou": r"$I_{ou}$", "case": "drag case"}
 # caption keys in order of appearance: "—", "---", "·····", "- · - ·"
 LINE_KEYS = ("-", "--", ":", "-.")
 COLORS = ("black", "tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange")
@@ -92,7 +94,7 @@ class PaperFigure:
     """
 
     def __init__(self, name: str, xlabel: str = WBAR_LABEL, b: float = 1e-4,
-                 title: str | None = None, xlim=None, figsize=(6.0, 7.6)):
+                 title: str | None = None, xlim=None, figsize=(6.0, 8.4)):
         apply_style()
         self.name = name
         self.title = title
@@ -118,7 +120,7 @@ class PaperFigure:
     # ------------------------------------------------------------------------ series
     def _record(self, df, label, kind, x):
         cols = [c for c in (x, "d4_max", "d4_mean", "d4_min", "stable", "regime", "branch",
-                            "converged", "jump", "fold", "pd") if c in df.columns]
+                            "piece", "converged", "jump", "fold", "pd") if c in df.columns]
         d = df[cols].copy()
         d = d.rename(columns={x: "x"})
         d.insert(0, "x_name", x)
@@ -138,11 +140,17 @@ class PaperFigure:
         self._n_lines += 1
         xs = df[x].to_numpy(float)
         st = df[stable].to_numpy(bool) if stable in df.columns else np.ones(len(df), bool)
+        # a table that joins several traces (column "piece") is drawn trace by trace
+        pieces = df["piece"].to_numpy() if "piece" in df.columns else np.zeros(len(df))
+        runs = []
+        new_piece = np.r_[False, pieces[1:] != pieces[:-1]] if len(df) else np.zeros(0, bool)
+        for pa, pz in _runs(new_piece.cumsum() % 2 == 1):
+            runs += [(pa + a, pa + z, pz) for a, z in _runs(st[pa:pz])]
         for ax, (col, _) in zip(self.axes, PANELS):
             y = df[col].to_numpy(float)
-            for a, z in _runs(st):
-                # extend each run by one point so consecutive runs join up
-                sl = slice(a, min(z + 1, len(xs)))
+            for a, z, end in runs:
+                # extend each run by one point (within its trace) so consecutive runs join up
+                sl = slice(a, min(z + 1, end))
                 if st[a]:
                     ax.plot(xs[sl], y[sl], ls=ls, color=color, lw=STABLE_LW, zorder=3)
                 else:
@@ -189,18 +197,80 @@ class PaperFigure:
         """Every plotted number, one row per point, with a ``series`` column."""
         return pd.concat(self._series, ignore_index=True) if self._series else pd.DataFrame()
 
+    def _limits(self):
+        """y-limits from the plotted data: panels (a) and (b) include +b/2 (the drive
+        flank every response starts from), panel (c) both +-b/2 (where the impact regime
+        is read); 6 % margins. Small excursions beyond b/2 stay visible this way."""
+        data = self.data
+        if data.empty:
+            return
+        for k, (ax, (col, _)) in enumerate(zip(self.axes, PANELS)):
+            y = data[col].to_numpy(float)
+            y = y[np.isfinite(y)]
+            if y.size == 0:
+                continue
+            marks = [0.5 * self.b_mm] + ([-0.5 * self.b_mm] if k == len(PANELS) - 1 else [])
+            lo, hi = min(y.min(), *marks), max(y.max(), *marks)
+            pad = 0.06 * (hi - lo) if hi > lo else 0.1 * self.b_mm
+            ax.set_ylim(lo - pad, hi + pad)
+
     def finish(self):
+        self._limits()
         handles = list(self._handles)
         if self._unstable_drawn:
             handles.append(Line2D([], [], ls=(0, (3, 2)), color="gray", lw=UNSTABLE_LW,
                                   label="unstable (Hill), thin dashed"))
-        self.axes[0].legend(handles=handles, loc="best", framealpha=0.85)
+        # below the panels (keys as in the captions), so that no curve is hidden
+        longest = max((len(h.get_label()) for h in handles), default=0)
+        self.fig.legend(handles=handles, loc="outside lower center",
+                        ncols=2 if longest <= 40 else 1, frameon=False)
         return self.fig
 
     def save(self, out_dir, settings: dict) -> dict:
         """PNG, PDF, CSV and JSON of this figure into ``out_dir`` (see :func:`save_figure`)."""
         self.finish()
         return save_figure(self.fig, out_dir, self.name, self.data, settings, self.title)
+
+
+def time_history_figure(panels, b: float = 1e-4, hbm_markers: int = 48):
+    """Fig. 4 layout: one panel per dict of ``panels`` (keys ``title``, ``t`` in s, ``ns``
+    and ``hbm`` delta_4 in mm on the same samples), NS as a line (—), HBM as open circles
+    (○, about ``hbm_markers`` per panel), the +b/2 line (and -b/2 when delta_4 goes
+    below zero) within the y-limits. Returns (figure, data DataFrame).
+    """
+    apply_style()
+    b_mm = float(b) * 1e3
+    fig, axes = plt.subplots(len(panels), 1, figsize=(6.0, 2.8 * len(panels)),
+                             constrained_layout=True, squeeze=False)
+    rows = []
+    for ax, p in zip(axes[:, 0], panels):
+        t = np.asarray(p["t"], float)
+        ns, hb = np.asarray(p["ns"], float), np.asarray(p["hbm"], float)
+        if not (t.shape == ns.shape == hb.shape):
+            raise ValueError(f"panels: t, ns and hbm must have the same length, got "
+                             f"{t.shape}, {ns.shape}, {hb.shape}")
+        ax.plot(t, ns, "-", color="black", lw=1.0, label="NS", zorder=3)
+        every = max(1, len(t) // hbm_markers)
+        ax.plot(t[::every], hb[::every], "o", mfc="none", color="black", ms=4, mew=0.9,
+                label="HBM", zorder=4)
+        for s in (+1, -1):
+            ax.axhline(0.5 * s * b_mm, color=BACKLASH_COLOR, lw=0.8, zorder=1)
+        ax.set_title(p.get("title", ""), fontsize=9)
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel(r"$\delta_4(t)$ (mm)")
+        ax.set_xlim(t[0], t[-1])
+        # y-limits: the data and the drive flank +b/2; -b/2 only when delta_4 goes below 0
+        y = np.concatenate([ns, hb])
+        y = y[np.isfinite(y)]
+        if y.size:
+            marks = [0.5 * b_mm] + ([-0.5 * b_mm] if y.min() < 0 else [])
+            lo, hi = min(y.min(), *marks), max(y.max(), *marks)
+            pad = 0.08 * (hi - lo) if hi > lo else 0.1 * b_mm
+            ax.set_ylim(lo - pad, hi + pad)
+        ax.legend(loc="upper right", framealpha=0.85)
+        rows.append(pd.DataFrame({"panel": p.get("title", ""), "t (s)": t, "NS d4 (mm)": ns,
+                                  "HBM d4 (mm)": hb}))
+    return fig, pd.concat(rows, ignore_index=True)
 
 
 def figure_metadata(name: str, settings: dict, title: str | None = None,

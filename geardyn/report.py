@@ -169,6 +169,15 @@ class ClaimRecorder:
                                       "error": tb}
         return self.results[claim_id]
 
+    def note(self, text: str):
+        """A finding in words, shown under "Notes from the notebook runs" in REPORT.md."""
+        self.extra.setdefault("notes", []).append(str(text))
+
+    def table(self, title: str, df: pd.DataFrame, floatfmt: str = ".4g"):
+        """A small table, shown (as markdown) under the run's notes in REPORT.md."""
+        self.extra.setdefault("tables", []).append(
+            {"title": str(title), "markdown": dataframe_markdown(df, floatfmt)})
+
     def summary(self) -> pd.DataFrame:
         """Measured values beside the paper's, with the status each check gives."""
         rows = []
@@ -190,6 +199,20 @@ class ClaimRecorder:
             "extra": gio.to_jsonable(self.extra),
         }
         return gio.atomic_write_json(self.out_dir / "claims" / f"{self.run}.json", data)
+
+
+def dataframe_markdown(df: pd.DataFrame, floatfmt: str = ".4g") -> str:
+    """A DataFrame as a markdown table (no extra dependency)."""
+    def cell(v):
+        if isinstance(v, (float, np.floating)):
+            return "—" if not math.isfinite(v) else format(float(v), floatfmt)
+        return _md_escape(v)
+    cols = [str(c) for c in df.columns]
+    lines = ["| " + " | ".join(_md_escape(c) for c in cols) + " |",
+             "|" + "---|" * len(cols)]
+    for row in df.itertuples(index=False):
+        lines.append("| " + " | ".join(cell(v) for v in row) + " |")
+    return "\n".join(lines)
 
 
 def status_of(row, result) -> str:
@@ -231,14 +254,17 @@ def worst_regime(df: pd.DataFrame, stable_only: bool = True):
 
 
 def impact_length(df: pd.DataFrame, x: str = "wbar", stable_only: bool = True) -> float:
-    """Length in ``x`` of the union of segments (consecutive rows in branch order) whose
-    two ends are impacting (regime != none) and, with ``stable_only``, stable."""
+    """Length in ``x`` of the union of segments (consecutive rows in branch order, within
+    one ``piece`` when the table joins several traces) whose two ends are impacting
+    (regime != none) and, with ``stable_only``, stable."""
     xs = df[x].to_numpy(float)
     imp = (df["regime"] != "none").to_numpy()
     if stable_only and "stable" in df.columns:
         imp = imp & df["stable"].to_numpy(bool)
+    piece = df["piece"].to_numpy() if "piece" in df.columns else np.zeros(len(xs))
     segs = sorted((min(xs[i], xs[i + 1]), max(xs[i], xs[i + 1]))
-                  for i in range(len(xs) - 1) if imp[i] and imp[i + 1])
+                  for i in range(len(xs) - 1)
+                  if imp[i] and imp[i + 1] and piece[i] == piece[i + 1])
     total, cur = 0.0, None
     for a, b in segs:
         if cur is None or a > cur[1]:
@@ -250,6 +276,53 @@ def impact_length(df: pd.DataFrame, x: str = "wbar", stable_only: bool = True) -
     if cur is not None:
         total += cur[1] - cur[0]
     return float(total)
+
+
+def join_traces(up: pd.DataFrame, down: pd.DataFrame | None = None,
+                x: str = "wbar") -> pd.DataFrame:
+    """The solutions of one response traced from both ends of its range, as one table.
+
+    ``up`` is a :func:`geardyn.hbm_response` table traced from the start of the range,
+    ``down`` (optional) one traced back from its end, used when ``up`` did not get there
+    (it stopped, or turned back out of the range). Rows keep their branch order within
+    each trace; column ``piece`` (0 = up, 1 = down) tells the traces apart, so that
+    plots and :func:`impact_length` never join points of different traces.
+
+    ``attrs``: ``completed`` (one trace covered the whole range, which is what a claim
+    on the whole response needs), ``covered`` (the traces together reach every
+    ``x`` of the range, possibly missing solutions between their stopping points),
+    ``gaps`` (x intervals no trace reached), ``stop_reason`` (both traces' reasons),
+    ``seconds`` (sum), ``branch`` (of ``up``) and ``branches`` (both).
+    """
+    pieces = [up] + ([down] if down is not None else [])
+    out = pd.concat([d.assign(piece=k) for k, d in enumerate(pieces)], ignore_index=True)
+    lo = min(float(up[x].iloc[0]) if len(up) else np.inf,
+             float(down[x].iloc[0]) if down is not None and len(down) else np.inf)
+    hi = max(float(up[x].iloc[0]) if len(up) else -np.inf,
+             float(down[x].iloc[0]) if down is not None and len(down) else -np.inf)
+    reach = sorted((float(d[x].min()), float(d[x].max())) for d in pieces if len(d))
+    gaps, cur = [], lo
+    for a, b in reach:
+        if a > cur + 1e-12:
+            gaps.append((cur, a))
+        cur = max(cur, b)
+    if down is None:
+        settings = up.attrs.get("settings", {})
+        end = settings.get("wbar_end")
+        if end is not None:
+            lo, hi = min(lo, end), max(hi, end)
+    if cur < hi - 1e-12:
+        gaps.append((cur, hi))
+    completed = any(bool(d.attrs.get("completed")) for d in pieces)
+    out.attrs = {
+        "completed": completed, "covered": completed or not gaps, "gaps": gaps,
+        "stop_reason": "; ".join(f"{name}: {d.attrs.get('stop_reason', '')}"
+                                 for name, d in zip(("traced up", "traced down"), pieces)),
+        "seconds": float(sum(d.attrs.get("seconds", 0.0) for d in pieces)),
+        "branch": up.attrs.get("branch"), "branches": [d.attrs.get("branch") for d in pieces],
+        "settings": up.attrs.get("settings", {}),
+    }
+    return out
 
 
 def peak_location(df: pd.DataFrame, x: str = "wbar", stable_only: bool = True) -> float:
@@ -303,14 +376,16 @@ def detect_jumps(df: pd.DataFrame, x: str = "wbar", fraction: float = 0.2) -> li
 
 
 def sweep_difference(ns: pd.DataFrame, hbm: pd.DataFrame, exclude=(), window: float = 0.01,
-                     x: str = "wbar"):
+                     x: str = "wbar", converged_only: bool = False):
     """Largest |NS - HBM| over max, mean, min at the NS frequencies (HBM sweep
-    interpolated linearly, NS points within ``window`` of an ``exclude`` frequency or
-    not converged left out). Returns (difference mm, number of points compared)."""
+    interpolated linearly, NS points within ``window`` of an ``exclude`` frequency left
+    out; with ``converged_only`` also the NS points that never became periodic, whose
+    statistics are those of their last periods). Returns (difference mm, number of
+    points compared)."""
     h = hbm.sort_values(x)
     hx = h[x].to_numpy(float)
     keep = np.ones(len(ns), bool)
-    if "converged" in ns.columns:
+    if converged_only and "converged" in ns.columns:
         keep &= ns["converged"].to_numpy(bool)
     nx = ns[x].to_numpy(float)
     for e in exclude:
@@ -335,6 +410,22 @@ def superharmonic_share(y, periods: int) -> float:
     k = np.arange(A.size)
     total = A[1:].sum()
     return float(np.sqrt(A[k > periods].sum() / total)) if total > 0 else 0.0
+
+
+def hbm_periods(branch, i: int, periods: int, samples: int) -> np.ndarray:
+    """delta_4 (mm) of point ``i`` of a Branch over ``periods`` excitation periods from
+    excitation phase 0, ``samples`` per excitation period (no end point).
+
+    The branch's base period holds ``basis.eta`` excitation periods (1 for a branch
+    computed in the sub-harmonic-free subspace); it is repeated as needed.
+    """
+    if int(periods) != periods or periods < 1 or int(samples) != samples or samples < 4:
+        raise ValueError(f"hbm_periods: periods ({periods!r}) must be >= 1 and samples "
+                         f"({samples!r}) >= 4, integers")
+    per_base = int(branch.basis.eta)
+    base = np.asarray(branch.d4_time(i, samples * per_base), float)
+    reps = -(-int(periods) // per_base)
+    return np.tile(base, reps)[: int(periods) * int(samples)]
 
 
 def periodic_difference(a, b, shifts: int = 1) -> float:
@@ -494,7 +585,10 @@ FIGURE_CAPTIONS = {
              "(b) gear mesh force against rho with +-b/2",
     "fig03": "Fig. 3: HBM (N_max = 6, eta = 2) against NS up/down sweeps, frequency domain",
     "fig04": "Fig. 4: HBM against NS time histories of delta_4 at omega_bar = 0.93",
-    "fig05": "Fig. 5: HBM with N_max = 1, 3, 6 (eta = 1) and N_max = 6, eta = 2",
+    "fig03_harmonics": "Beyond Fig. 3: the same NS sweeps against HBM with N_max = 6, eta = 1 "
+                       "(full mode only)",
+    "fig05": "Fig. 5: HBM with N_max = 1, 3, 6 (eta = 1) and N_max = 6, eta = 2 (full mode: "
+             "also N_max = 12 and 24 with eta = 2)",
     "fig06": "Fig. 6: drag torque Cases I-IV (zeta = 0.02)",
     "fig07": "Fig. 7: damping ratio zeta = 0.013, 0.015, 0.02",
     "fig08": "Fig. 8: clutch stiffness k_C4 = 1838, 1562.3, 1279.2 Nm/rad",
@@ -587,6 +681,17 @@ def write_report(out_dir, runs: list[dict] | None = None) -> Path:
         if r["error"]:
             L += ["", f"**{r['id']}** error:", "", "```", str(r["error"])[-2000:], "```"]
     L += ["", "## Computation time", "", timing_table(out_dir)]
+    notes = [(run, data) for run, data in results.items()
+             if (data.get("extra") or {}).get("notes") or (data.get("extra") or {}).get("tables")]
+    if notes:
+        L += ["## Notes from the notebook runs", ""]
+        for run, data in notes:
+            ex = data["extra"]
+            L += [f"### {run}" + (" (quick)" if data.get("quick") else ""), ""]
+            L += [f"- {_md_escape(n)}" for n in ex.get("notes", [])]
+            L.append("")
+            for t in ex.get("tables", []):
+                L += [f"**{_md_escape(t['title'])}**", "", t["markdown"], ""]
     L += ["## Figures", ""]
     for fig, cap in FIGURE_CAPTIONS.items():
         png = out_dir / f"{fig}.png"
@@ -652,6 +757,7 @@ def exit_problems(out_dir, runs) -> list[str]:
 
 
 __all__ = ["load_claims", "evaluate", "ClaimRecorder", "worst_regime", "impact_length",
-           "peak_location", "excursions", "sweep_jumps", "detect_jumps", "sweep_difference",
-           "superharmonic_share", "periodic_difference", "solutions_at", "threshold",
+           "peak_location", "join_traces", "excursions", "sweep_jumps", "detect_jumps", "sweep_difference",
+           "superharmonic_share", "periodic_difference", "hbm_periods", "dataframe_markdown",
+           "solutions_at", "threshold",
            "claims_status", "write_report", "parse_report", "exit_problems"]

@@ -1,6 +1,8 @@
-"""reproduce.py end to end (quick mode) into a temporary folder: outputs exist, report parses.
+"""reproduce.py end to end (quick mode, every notebook run) into a temporary folder:
+exit status, outputs exist, the report parses and every claim was judged.
 
-The lead widens RUN_IDS to every notebook once the HBM and time-integration engines land.
+The whole quick run takes ~2-3 min on 2 cores (target <= 3 min); it is run once per
+session (module fixture) and shared by the tests below.
 """
 import json
 import subprocess
@@ -14,7 +16,10 @@ import pytest
 from geardyn import plotting, report
 
 ROOT = Path(__file__).resolve().parents[1]
-RUN_IDS = ["fig02"]
+sys.path.insert(0, str(ROOT))
+import reproduce  # noqa: E402
+
+RUN_IDS = [r.id for r in reproduce.RUNS]
 
 
 @pytest.fixture(scope="module")
@@ -23,21 +28,28 @@ def quick_run(tmp_path_factory):
     proc = subprocess.run(
         [sys.executable, str(ROOT / "reproduce.py"), "--quick", "--only", ",".join(RUN_IDS),
          "--out", str(out), "--jobs", "2"],
-        capture_output=True, text=True, timeout=900, cwd=ROOT)
+        capture_output=True, text=True, timeout=1200, cwd=ROOT)
     return out, proc
 
 
 def test_exit_status_and_progress(quick_run):
     out, proc = quick_run
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "[1/1] fig02" in proc.stdout
+    assert proc.returncode == 0, proc.stdout[-5000:] + proc.stderr[-5000:]
+    n = len(RUN_IDS)
+    assert f"[{n}/{n}]" in proc.stdout
+    for rid in RUN_IDS:
+        assert f" {rid} " in proc.stdout or f" {rid}  " in proc.stdout, rid
 
 
 def test_outputs_exist(quick_run):
     out, _ = quick_run
-    for name in ["fig02.png", "fig02.pdf", "fig02.csv", "fig02.json", "REPORT.md",
-                 "natural_frequencies.csv", "notebooks/fig02.ipynb", "claims/fig02.json"] + \
-            [f"table{i}.{ext}" for i in (1, 2, 3, 4) for ext in ("csv", "md")]:
+    names = ["REPORT.md", "natural_frequencies.csv", "timing.json", "fig04.png", "fig04.pdf",
+             "fig04.csv", "fig04.json", "fig05_convergence.csv"] + \
+        [f"table{i}.{ext}" for i in (1, 2, 3, 4) for ext in ("csv", "md")]
+    for rid in RUN_IDS:
+        names += [f"{rid}.{e}" for e in ("png", "pdf", "csv", "json")]
+        names += [f"notebooks/{rid}.ipynb", f"claims/{rid}.json"]
+    for name in names:
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert not list(out.rglob("*.tmp*")), "temporary files left behind"
     # figure metadata: every parameter that produced it, embedded in the PNG too
@@ -45,10 +57,25 @@ def test_outputs_exist(quick_run):
     assert meta["settings"]["parameters"]["k_C"] == [10.1, 61.8, 595.8, 1838.0]
     assert plotting.read_png_metadata(out / "fig02.png") == meta
     assert b"code_version" in (out / "fig02.pdf").read_bytes()
+    for rid in RUN_IDS:
+        assert plotting.read_png_metadata(out / f"{rid}.png")["settings"], rid
     # the notebook kernel ran on this interpreter (so a fresh venv needs nothing else)
     assert json.loads((out / "claims" / "fig02.json").read_text())["python"] == sys.executable
     t2 = pd.read_csv(out / "table2.csv")
     assert t2.loc[t2.symbol == "I_f", "value"].item() == pytest.approx(0.138)
+    # every plotted series of a frequency response figure covers omega_bar, in mm
+    d6 = pd.read_csv(out / "fig06.csv")
+    assert set(d6["series"]) == {"Case I", "Case II", "Case III", "Case IV"}
+    assert d6["x"].between(0.7, 1.1).all() and d6["d4_max"].abs().max() < 1.0
+    # Fig. 4: HBM and NS on the same time samples, two panels (up, down)
+    d4 = pd.read_csv(out / "fig04.csv")
+    assert d4["panel"].nunique() == 2 and d4[["HBM d4 (mm)", "NS d4 (mm)"]].notna().all().all()
+    # timing measured in this run, both computations positive
+    t = json.loads((out / "timing.json").read_text())
+    assert t["hbm_seconds"] > 0 and t["ns_seconds"] > 0 and t["quick"] is True
+    conv = pd.read_csv(out / "fig05_convergence.csv")
+    assert [(int(a), int(b)) for a, b in zip(conv["N_max"], conv["eta"])] == \
+        [(1, 1), (3, 1), (6, 1), (6, 2)]
 
 
 def test_report_parses(quick_run):
@@ -61,9 +88,16 @@ def test_report_parses(quick_run):
         assert st[cid].endswith("reproduced") and "not" not in st[cid], st[cid]
     measured = dict(zip(rows["id"], rows["measured"]))
     assert abs(float(measured["freq_f2"]) - 60.6) < 0.02 * 60.6
-    assert all(s.endswith("not run") for c, s in st.items() if c.startswith("fig1"))
+    # every claim was measured and judged: none left "not run", none errored
+    assert not [c for c, s in st.items() if s.endswith("not run") or s.endswith("error")], st
+    assert all(s.endswith("reproduced") for s in st.values())
     text = (out / "REPORT.md").read_text()
-    assert "![fig02](fig02.png)" in text and "1 min 29 s" in text
+    for rid in RUN_IDS:
+        assert f"![{rid}]({rid}.png)" in text, rid
+    assert "1 min 29 s" in text and "## Notes from the notebook runs" in text
+    # the timing table holds numbers measured here, not placeholders
+    timing = text[text.index("## Computation time"):].split("##")[1]
+    assert "not run" not in timing
 
 
 def test_list_and_bad_only():
@@ -219,3 +253,88 @@ def test_paper_figure_saves_everything(tmp_path):
     assert widths == {plotting.STABLE_LW, plotting.UNSTABLE_LW}
     with pytest.raises(ValueError, match="settings"):
         plotting.save_figure(fig.fig, tmp_path, "figY", data, {})
+
+
+# ------------------------------------------------- helpers used by notebooks 02-04
+def _trace(wbar, d4_min, completed, stop="", stable=True, end=1.05):
+    d = pd.DataFrame({"wbar": wbar, "d4_max": 0.06, "d4_mean": 0.05, "d4_min": d4_min,
+                      "stable": stable, "regime": ["none" if m >= 0.05 else "double"
+                                                   for m in d4_min]})
+    d.attrs = {"completed": completed, "stop_reason": stop, "seconds": 1.0,
+               "settings": {"wbar_end": end}}
+    return d
+
+
+def test_join_traces_pieces_coverage_and_impact_length():
+    # traced up: folds and turns back below the start; traced down: reaches the start
+    up = _trace([0.80, 0.85, 0.90, 0.85, 0.79], [0.05, -0.06, -0.06, -0.06, 0.05], False,
+                "turned back")
+    down = _trace([1.05, 0.95, 0.90, 0.80], [0.05, -0.06, -0.06, 0.05], True, "reached")
+    j = report.join_traces(up, down)
+    assert list(j["piece"]) == [0] * 5 + [1] * 4
+    assert j.attrs["completed"] and j.attrs["covered"] and j.attrs["gaps"] == []
+    # impacting stable segments: 0.85-0.90 and 0.90-0.85 (up), 0.95-0.90 (down); the
+    # jump from the last up point (0.79) to the first down point (1.05) is no segment
+    assert report.impact_length(j) == pytest.approx(0.05 + 0.05)
+    alone = report.join_traces(up)
+    assert not alone.attrs["completed"] and alone.attrs["gaps"] == [(pytest.approx(0.90), 1.05)]
+    d2 = _trace([1.05, 0.93], [0.05, 0.05], False, "stopped")
+    both = report.join_traces(up, d2)
+    assert not both.attrs["completed"] and both.attrs["gaps"] == [(pytest.approx(0.90), 0.93)]
+    # plotted trace by trace: no line joins the two traces
+    fig = plotting.PaperFigure("x").line(j, "joined")
+    for ln in fig.axes[0].lines[2:]:
+        x = ln.get_xdata()
+        assert not (0.79 in x and 1.05 in x)
+
+
+def test_sweep_difference_includes_non_periodic_points():
+    hbm = pd.DataFrame({"wbar": [0.8, 0.9, 1.0], "d4_max": 0.06, "d4_mean": 0.05, "d4_min": 0.05})
+    ns = pd.DataFrame({"wbar": [0.85, 0.95], "d4_max": [0.06, 0.10], "d4_mean": 0.05,
+                       "d4_min": 0.05, "converged": [True, False]})
+    d, n = report.sweep_difference(ns, hbm)
+    assert (d, n) == (pytest.approx(0.04), 2)
+    d, n = report.sweep_difference(ns, hbm, converged_only=True)
+    assert (d, n) == (pytest.approx(0.0), 1)
+    d, n = report.sweep_difference(ns, hbm, exclude=[0.95], window=0.01)
+    assert (d, n) == (pytest.approx(0.0), 1)
+
+
+class _FakeBasis:
+    def __init__(self, eta):
+        self.eta = eta
+
+
+class _FakeBranch:
+    """d4_time of a branch point: one base period of cos(eta' t) ... in mm."""
+
+    def __init__(self, eta):
+        self.basis = _FakeBasis(eta)
+
+    def d4_time(self, i, n):
+        tau = 2 * np.pi * np.arange(n) / n
+        return np.cos(tau) + (0.1 * np.cos(tau / 1) if self.basis.eta == 1 else 0.0)
+
+
+def test_hbm_periods_repeats_the_base_period():
+    for eta in (1, 2):
+        br = _FakeBranch(eta)
+        y = report.hbm_periods(br, 0, periods=2, samples=16)
+        assert y.shape == (32,)
+        base = br.d4_time(0, 16 * eta)
+        assert np.allclose(y, np.tile(base, 2 // eta))
+    with pytest.raises(ValueError, match="periods"):
+        report.hbm_periods(_FakeBranch(1), 0, periods=0, samples=16)
+
+
+def test_time_history_figure_and_markdown(tmp_path):
+    t = np.linspace(0, 0.03, 64, endpoint=False)
+    panels = [dict(title="(a) up", t=t, ns=np.sin(300 * t) * 0.01 + 0.05, hbm=np.sin(300 * t) * 0.01 + 0.05),
+              dict(title="(b) down", t=t, ns=np.cos(300 * t) * 0.05, hbm=np.cos(300 * t) * 0.04)]
+    fig, data = plotting.time_history_figure(panels, b=1e-4)
+    assert len(fig.axes) == 2 and list(data["panel"].unique()) == ["(a) up", "(b) down"]
+    assert len(data) == 128
+    with pytest.raises(ValueError, match="same length"):
+        plotting.time_history_figure([dict(t=t, ns=t[:-1], hbm=t)])
+    md = report.dataframe_markdown(pd.DataFrame({"a": [1.23456, float("nan")], "b|c": ["x", "y"]}))
+    assert md.splitlines()[0] == "| a | b\\|c |" and "1.235" in md and "—" in md
