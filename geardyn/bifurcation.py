@@ -41,6 +41,7 @@ import pandas as pd
 
 from . import hbm, hill
 from .continuation import continue_parameter, solve_and_continue
+from .continuation import _is_T_periodic, _to_full, _subharmonic_free as _to_reduced
 from .measures import REGIME_TOL, classify_regime
 from .model import Driveline
 from .newton import newton
@@ -125,32 +126,6 @@ def _bases(nmax, eta):
     full = hbm.HarmonicBasis(nmax, eta)
     nr = nmax // eta
     return hbm.HarmonicBasis(nr, 1, max(full.nt // eta, 4 * nr + 1)), full
-
-
-def _to_reduced(X, full):
-    eta = full.eta
-    nr = full.nmax // eta
-    out = np.zeros((2 * nr + 1, X.shape[1]))
-    out[0] = X[0]
-    for j in range(1, nr + 1):
-        out[2 * j - 1] = X[2 * j * eta - 1]
-        out[2 * j] = X[2 * j * eta]
-    return out
-
-
-def _to_full(Xr, full):
-    eta = full.eta
-    out = np.zeros((full.H, Xr.shape[1]))
-    out[0] = Xr[0]
-    for j in range(1, full.nmax // eta + 1):
-        out[2 * j * eta - 1] = Xr[2 * j - 1]
-        out[2 * j * eta] = Xr[2 * j]
-    return out
-
-
-def _is_T_periodic(X, full):
-    k = full.harmonic_of_row
-    return np.abs(X[k % full.eta != 0]).max(initial=0.0) <= 1e-12 * max(np.abs(X).max(), 1e-300)
 
 
 def _solve_layout(sys, X, w, bases):

@@ -54,13 +54,7 @@ class Branch:
         X = self.X[i]
         if not requested or not self.reduced:
             return X.copy()
-        full = np.zeros((self.requested.H, X.shape[1]))
-        eta = self.requested.eta
-        full[0] = X[0]
-        for k in range(1, self.basis.nmax + 1):
-            full[2 * k * eta - 1] = X[2 * k - 1]
-            full[2 * k * eta] = X[2 * k]
-        return full
+        return _to_full(X, self.requested)
 
     def __len__(self):
         return len(self.lam)
@@ -468,6 +462,17 @@ def _subharmonic_free(X, basis):
     for j in range(1, nr + 1):
         out[2 * j - 1] = X[2 * j * eta - 1]
         out[2 * j] = X[2 * j * eta]
+    return out
+
+
+def _to_full(Xr, full):
+    """Harmonics j of the eta = 1 basis as harmonics j eta of the ``full`` (eta) basis."""
+    eta = full.eta
+    out = np.zeros((full.H, Xr.shape[1]))
+    out[0] = Xr[0]
+    for j in range(1, full.nmax // eta + 1):
+        out[2 * j * eta - 1] = Xr[2 * j - 1]
+        out[2 * j * eta] = Xr[2 * j]
     return out
 
 
