@@ -369,6 +369,7 @@ def _trace(prob, br, X0, p_start, p_end, stability, ds=0.05, ds_min=1e-5, ds_max
     else:
         br.stop_reason = f"max_points={max_points} reached at {name}={y[-1]:.5f}"
     _flag(br)
+    br.extra.pop("_z", None)
     br.seconds = time.perf_counter() - t0
     return br
 
@@ -414,9 +415,18 @@ def _corner(prob, y, br, tan, s, s_r, tol, max_iter):
     return None, None, None
 
 
+def _scaled_points(br, s):
+    """The branch points as scaled vectors [X, p] / s (n_points x m+1), grown incrementally
+    during a trace (kept in br.extra["_z"], dropped when the trace ends)."""
+    rows = br.extra.setdefault("_z", [])
+    for X, lam in zip(br.X[len(rows):], br.lam[len(rows):]):
+        rows.append(np.concatenate([X.reshape(-1), [lam]]) / s)
+    return np.array(rows)
+
+
 def _on_traced(br, s, zc, z):
     """zc (scaled) lies on the traced polyline: closer to it than half its step from z."""
-    old = np.array([np.concatenate([X.reshape(-1), [l]]) / s for X, l in zip(br.X, br.lam)])
+    old = _scaled_points(br, s)
     if len(old) < 2:
         return False
     a, b = old[:-1], old[1:]
@@ -435,7 +445,7 @@ def _returns_onto_itself(br, s, skip=10):
     """
     if len(br) <= skip + 2:
         return False
-    Z = np.array([np.concatenate([X.reshape(-1), [l]]) / s for X, l in zip(br.X, br.lam)])
+    Z = _scaled_points(br, s)
     z, step = Z[-1], np.linalg.norm(Z[-1] - Z[-2])
     a, b = Z[:-skip - 1], Z[1:-skip]
     ab = b - a
