@@ -176,11 +176,17 @@ class _ParameterProblem(_Problem):
     def eval(self, y):
         X = y[:self.m].reshape(self.basis.H, self.n)
         p = float(y[self.m])
-        sysp = self.system(p)
-        R, J, _, aux = hbm.residual(sysp, self.basis, X, self.w_fixed)
         h = self.rel_step * max(abs(p), 1.0)
-        Rp = hbm.residual(self.system(p + h), self.basis, X, self.w_fixed, jacobian=False)[0]
-        Rm = hbm.residual(self.system(p - h), self.basis, X, self.w_fixed, jacobian=False)[0]
+        try:
+            sysp, s_plus, s_minus = self.system(p), self.system(p + h), self.system(p - h)
+        except ValueError:
+            # a Newton iterate outside the parameter's valid range (e.g. a negative
+            # stiffness): a non-finite residual, which Newton's line search backs off from
+            nan = np.full(self.m, np.nan)
+            return nan, np.full((self.m, self.m + 1), np.nan), None
+        R, J, _, aux = hbm.residual(sysp, self.basis, X, self.w_fixed)
+        Rp = hbm.residual(s_plus, self.basis, X, self.w_fixed, jacobian=False)[0]
+        Rm = hbm.residual(s_minus, self.basis, X, self.w_fixed, jacobian=False)[0]
         return R, np.column_stack([J, (Rp - Rm) / (2 * h)]), aux
 
 
@@ -198,14 +204,15 @@ def _tangent(Jfull_scaled, t_prev):
 
 
 def solve_and_continue(sys, w_start, w_end, nmax, eta=1, nt=None, X0=None, stability=True,
-                       symmetry=True, **options):
+                       symmetry=True, quadrature="cell", **options):
     """Trace the HBM response branch from w_bar = ``w_start`` towards ``w_end``.
 
     ``w_start``/``w_end`` are normalised frequencies (w / sys.omega_ref). ``X0`` (H x n, or
     any smaller harmonic set to be padded) is the initial guess at w_start; default: the
     response of the system linearised at its static equilibrium. ``options`` go to the
     tracer (``ds, ds_min, ds_max, lam_scale, max_points, tol, max_iter, target_iter,
-    max_angle, progress``). Returns a :class:`Branch` with ``completed`` True only if
+    max_angle, progress``); ``quadrature`` ("cell" or "point") is the AFT's treatment of
+    the contact kinks (:mod:`geardyn.hbm`). Returns a :class:`Branch` with ``completed`` True only if
     w_end was reached; otherwise ``stop_reason`` says why.
     """
     for name, v in (("w_start", w_start), ("w_end", w_end)):
@@ -213,7 +220,7 @@ def solve_and_continue(sys, w_start, w_end, nmax, eta=1, nt=None, X0=None, stabi
             raise ValueError(f"{name}: must be a positive finite normalised frequency, got {v!r}")
     if w_start == w_end:
         raise ValueError("w_end: must differ from w_start")
-    basis = hbm.HarmonicBasis(nmax, eta, nt)
+    basis = hbm.HarmonicBasis(nmax, eta, nt, quadrature)
     if X0 is None:
         X0 = linear_guess(sys, basis, w_start * sys.omega_ref, static_solution(sys))
     basis, requested, X0 = _choose_basis(basis, X0, sys.n, symmetry)
@@ -222,7 +229,8 @@ def solve_and_continue(sys, w_start, w_end, nmax, eta=1, nt=None, X0=None, stabi
 
 
 def continue_parameter(system_of, p_start, p_end, wbar, X0, nmax, eta=1, nt=None,
-                       stability=True, symmetry=True, param_name="p", **options):
+                       stability=True, symmetry=True, param_name="p", quadrature="cell",
+                       **options):
     """Trace HBM solutions at fixed w_bar while a model parameter p runs p_start -> p_end.
 
     ``system_of(p)`` returns the System at p; ``X0`` are harmonics of a solution (or a
@@ -235,7 +243,7 @@ def continue_parameter(system_of, p_start, p_end, wbar, X0, nmax, eta=1, nt=None
     if p_start == p_end:
         raise ValueError("p_end: must differ from p_start")
     sys0 = system_of(p_start)
-    basis = hbm.HarmonicBasis(nmax, eta, nt)
+    basis = hbm.HarmonicBasis(nmax, eta, nt, quadrature)
     X0 = np.asarray(X0, float)
     if X0.shape[0] != basis.H and eta > 1 and X0.shape[0] == 2 * (nmax // eta) + 1:
         X0 = Branch(sys0, hbm.HarmonicBasis(nmax // eta, 1, None if nt is None else nt // eta),
@@ -258,7 +266,7 @@ def _choose_basis(basis, X0, n, symmetry):
         # (multiplier -1 over T) included.
         nt = basis.nt // basis.eta
         reduced = hbm.HarmonicBasis(basis.nmax // basis.eta, 1,
-                                    max(nt, 4 * (basis.nmax // basis.eta) + 1))
+                                    max(nt, 4 * (basis.nmax // basis.eta) + 1), basis.quadrature)
         return reduced, requested, _subharmonic_free(X0, basis)
     return basis, requested, X0
 
@@ -319,7 +327,10 @@ def _trace(prob, br, X0, p_start, p_end, stability, ds=0.05, ds_min=1e-5, ds_max
             ynew = res.y if res.converged else None
         if ynew is None:
             return None, None, res
-        R, Jf, aux = prob.eval(ynew)
+        if res.J is not None and res.J.shape[1] == m + 1:
+            Jf, aux = res.J[:m], res.extra          # Newton's last evaluation is at ynew
+        else:
+            R, Jf, aux = prob.eval(ynew)
         tnew = _tangent((Jf / s_r[:, None]) * s[None, :], zt)
         if tnew @ ((ynew - y) / s) < 0:
             # a hairpin: keep moving away from the last point, not back along the branch

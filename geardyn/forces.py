@@ -115,6 +115,39 @@ def gear_force(rho, par, F, dF):
 
 
 @njit(cache=True)
+def _ramp_mean(x, h):
+    """Mean of max(0, y) over y in [x - h, x + h] (h > 0), with d/dx and d/dh."""
+    if x - h >= 0.0:
+        return x, 1.0, 0.0
+    if x + h <= 0.0:
+        return 0.0, 0.0, 0.0
+    p = x + h
+    g = p * p / (4.0 * h)
+    return g, p / (2.0 * h), p * (2.0 * h - p) / (4.0 * h * h)
+
+
+@njit(cache=True)
+def gear_force_mean(rho, h, par, F, dF, dFh):
+    """Mean of Eq. (7a) over rho in [rho_j - h_j, rho_j + h_j], with d/drho and d/dh.
+
+    The mean of the dead zone k_g [max(0, rho - b/2) - max(0, -rho - b/2)] follows from its
+    potential in closed form; it is the time average of F_g over a sample's cell when rho
+    is linear across it (the AFT's cell quadrature, ``geardyn.hbm``), equals
+    :func:`gear_force` wherever the interval lies on one side of a kink, and is C^1 in
+    (rho, h). The tanh rounding of width 1/sigma_g is below the cell widths h >= 1/sigma_g
+    the AFT uses (its effect on the mean is below k_g / sigma_g) and is not repeated here.
+    """
+    kg = par[0]
+    hb = 0.5 * par[1]
+    for j in range(rho.shape[0]):
+        g1, d1, e1 = _ramp_mean(rho[j] - hb, h[j])
+        g2, d2, e2 = _ramp_mean(-rho[j] - hb, h[j])
+        F[j] = kg * (g1 - g2)
+        dF[j] = kg * (d1 + d2)
+        dFh[j] = kg * (e1 - e2)
+
+
+@njit(cache=True)
 def cubic_force(u, par, F, dF):
     """Cubic spring f = k3 u^3 (Duffing verification element)."""
     k3 = par[0]

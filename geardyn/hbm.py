@@ -24,12 +24,31 @@ Aliasing: N_t samples represent the products of the nonlinear law exactly only u
 polynomial degree; ``N_t <= 4 N_max`` aliases even a cubic term back onto the retained
 harmonics and is refused. The default oversamples the contact kinks: N_t = the power of
 two >= max(256, 16 (N_max + 1)).
+
+Cell quadrature of the contact kinks (``quadrature="cell"``, the default). Sampling the
+mesh force F_g(rho_j) at the kinks rho = +-b/2 makes R piecewise smooth in X: every time a
+sample crosses a kink the Jacobian jumps, and the branch gets a corner that no tangent
+predictor follows (the N_max >= 12 branches near grazing are a maze of them). Instead each
+gear sample is the time average of F_g over its cell [t_j - dt/2, t_j + dt/2]; with rho
+linear across the cell that is the mean of F_g over rho in [rho_j - h_j, rho_j + h_j],
+computed in closed form by :func:`geardyn.forces.gear_force_mean`, with
+
+    h_j = sqrt(a_j^2 + c_j^2 + h_0^2),  a_j = (rho_{j+1} - rho_{j-1}) / 4,
+                                        c_j = (rho_{j+1} - 2 rho_j + rho_{j-1}) / 4,
+
+a_j the half-range swept by the slope, c_j the excursion at an extremum (where a_j -> 0)
+and h_0 = 1/sigma_g the law's own rounding. Where the cell lies on one side of a kink the
+mean equals the sample exactly (in free flight and in steady contact the AFT is unchanged),
+and R is C^1 in X everywhere. Its Jacobian gains the neighbour terms
+P diag(dF/drho_{j-+1}) E_{-+1} (E_{-+1}: E shifted by one sample). ``quadrature="point"``
+samples the law (the classical AFT).
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
+from numba import njit
 
 from . import forces
 
@@ -41,7 +60,7 @@ def default_nt(nmax: int) -> int:
 class HarmonicBasis:
     """Real Fourier basis with harmonics 0..nmax of the base frequency w/eta, on nt samples."""
 
-    def __init__(self, nmax: int, eta: int = 1, nt: int | None = None):
+    def __init__(self, nmax: int, eta: int = 1, nt: int | None = None, quadrature: str = "cell"):
         if not isinstance(nmax, (int, np.integer)) or nmax < 1:
             raise ValueError(f"nmax: must be an integer >= 1, got {nmax!r}")
         if not isinstance(eta, (int, np.integer)) or eta < 1:
@@ -50,7 +69,9 @@ class HarmonicBasis:
         if not isinstance(nt, (int, np.integer)) or nt <= 4 * nmax:
             raise ValueError(f"nt: {nt!r} time samples alias the nonlinear forces for "
                              f"nmax={nmax}; need nt > 4*nmax = {4 * nmax} (default {default_nt(nmax)})")
-        self.nmax, self.eta, self.nt = int(nmax), int(eta), int(nt)
+        if quadrature not in ("cell", "point"):
+            raise ValueError(f"quadrature: must be 'cell' or 'point', got {quadrature!r}")
+        self.nmax, self.eta, self.nt, self.quadrature = int(nmax), int(eta), int(nt), quadrature
         self.H = 2 * self.nmax + 1
         tau = 2 * np.pi * np.arange(self.nt) / self.nt
         self.E = self.synthesis(tau)
@@ -63,6 +84,8 @@ class HarmonicBasis:
         self.D = D
         self.D2 = D @ D
         self.ED = self.E @ D
+        self.E_prev = np.roll(self.E, 1, axis=0)     # row j: E at sample j - 1
+        self.E_next = np.roll(self.E, -1, axis=0)
         self.harmonic_of_row = np.concatenate([[0], np.repeat(k, 2)])
 
     def synthesis(self, tau):
@@ -97,39 +120,90 @@ def residual(sys, basis: HarmonicBasis, X, w, Fhat=None, jacobian=True):
     per-element derivative samples (dfu, dfv) reused by Hill's method.
     """
     b = basis
-    n = sys.n
-    X = np.asarray(X, dtype=float).reshape(b.H, n)
+    n, H = sys.n, b.H
+    X = np.asarray(X, dtype=float).reshape(H, n)
     Wb = w / b.eta
     if Fhat is None:
         Fhat = b.forcing(sys)
-    Xt = b.E @ X                       # samples (nt, n)
-    Xdt = Wb * (b.ED @ X)              # rates
-    u = np.ascontiguousarray((Xt @ sys.W.T).T)
-    v = np.ascontiguousarray((Xdt @ sys.W.T).T)
+    u = sys.W @ (b.E @ X).T            # element arguments at the samples (n_el, nt)
+    v = Wb * (sys.W @ (b.ED @ X).T)    # and their rates
     f, fu, fv = np.empty_like(u), np.empty_like(u), np.empty_like(u)
     forces.element_forces(sys.kinds, sys.offsets, sys.pars, u, v, f, fu, fv)
-    R = (Wb * Wb) * (b.D2 @ X @ sys.M) + Wb * (b.D @ X @ sys.C) + X @ sys.K
+    cell = b.quadrature == "cell" and bool(np.any(sys.kinds == forces.KIND_GEAR))
+    if cell:
+        f_prev, f_next = np.zeros_like(u), np.zeros_like(u)
+        _cell_means(sys.kinds, sys.offsets, sys.pars, u, f, fu, f_prev, f_next)
+    DX = b.D @ X
+    R = (Wb * Wb) * (b.D @ DX @ sys.M) + Wb * (DX @ sys.C) + X @ sys.K
     R += b.P @ (f.T @ sys.W) - Fhat
     if not jacobian:
         return R.reshape(-1), None, None, (fu, fv)
-    H = b.H
-    J4 = np.einsum("hk,ij->hjki", (Wb * Wb) * b.D2, sys.M) + np.einsum("hk,ij->hjki", Wb * b.D, sys.C)
-    for h in range(H):
-        J4[h, :, h, :] += sys.K.T
-    # nonlinear part: G_e = P diag(fu_e) E + W P diag(fv_e) E D
+    L2, L1, L0, WW = _linear_blocks(sys, b)
+    # nonlinear part: G_e = P diag(fu_e) E + W P diag(fv_e) E D (+ the cell means' bands)
     Gu = (b.P[None, :, :] * fu[:, None, :]) @ b.E
     has_v = np.any(fv != 0.0, axis=1)
     if np.any(has_v):
         Gu[has_v] += Wb * ((b.P[None, :, :] * fv[has_v, None, :]) @ b.ED)
-    J4 += np.einsum("ehk,ej,ei->hjki", Gu, sys.W, sys.W)
-    J = J4.reshape(H * n, H * n)
+    if cell:
+        Gu += (b.P[None, :, :] * f_prev[:, None, :]) @ b.E_prev
+        Gu += (b.P[None, :, :] * f_next[:, None, :]) @ b.E_next
+    # sum_e G_e (x) w_e w_e^T in the harmonic-major layout (h n + j, k n + i)
+    ne = Gu.shape[0]
+    NL = (Gu.reshape(ne, H * H).T @ WW).reshape(H, H, n, n).transpose(0, 2, 1, 3)
+    J = NL.reshape(H * n, H * n) + (Wb * Wb) * L2 + Wb * L1 + L0
     # dR/dw = (1/eta) dR/dW
-    dR = 2 * Wb * (b.D2 @ X @ sys.M) + b.D @ X @ sys.C
+    dR = 2 * Wb * (b.D @ DX @ sys.M) + DX @ sys.C
     if np.any(has_v):
-        dv = (b.ED @ X) @ sys.W.T          # d v / dW  (nt, n_el)
-        dR += b.P @ ((fv.T * dv) @ sys.W)
+        dv = sys.W @ (b.ED @ X).T          # d v / dW  (n_el, nt)
+        dR += b.P @ ((fv * dv).T @ sys.W)
     Jw = dR.reshape(-1) / b.eta
     return R.reshape(-1), J, Jw, (fu, fv)
+
+
+def _linear_blocks(sys, basis):
+    """D^2 (x) M, D (x) C, I (x) K (flattened like J) and w_e w_e^T (n_el, n*n), cached
+    on the basis per system."""
+    cache = basis.__dict__.setdefault("_linear_cache", {})
+    hit = cache.get(id(sys))
+    if hit is not None and hit[0] is sys:
+        return hit[1]
+    H, n = basis.H, sys.n
+
+    def block(A, B):       # [h n + j, k n + i] = A[h, k] B[i, j]
+        return np.einsum("hk,ij->hjki", A, B).reshape(H * n, H * n)
+    WW = (sys.W[:, :, None] * sys.W[:, None, :]).reshape(sys.W.shape[0], n * n)
+    out = (block(basis.D2, sys.M), block(basis.D, sys.C), block(np.eye(H), sys.K), WW)
+    if len(cache) > 8:
+        cache.clear()
+    cache[id(sys)] = (sys, out)
+    return out
+
+
+@njit(cache=True)
+def _cell_means(kinds, offsets, pars, u, f, fu, f_prev, f_next):
+    """Replace the gear samples of f, fu (n_el, nt) by their cell means (module docstring),
+    in place, and write dF_j/drho_{j-1}, dF_j/drho_{j+1} into f_prev, f_next."""
+    nt = u.shape[1]
+    h = np.empty(nt)
+    fh = np.empty(nt)
+    for e in range(kinds.shape[0]):
+        if kinds[e] != forces.KIND_GEAR:
+            continue
+        par = pars[offsets[e]:offsets[e + 1]]
+        h0 = 1.0 / par[2] if math.isfinite(par[2]) else 1e-9 * par[1]
+        r = u[e]
+        for j in range(nt):
+            a = 0.25 * (r[(j + 1) % nt] - r[j - 1])
+            c = 0.25 * (r[(j + 1) % nt] - 2.0 * r[j] + r[j - 1])
+            h[j] = math.sqrt(a * a + c * c + h0 * h0)
+        forces.gear_force_mean(r, h, par, f[e], fu[e], fh)
+        for j in range(nt):
+            a = 0.25 * (r[(j + 1) % nt] - r[j - 1])
+            c = 0.25 * (r[(j + 1) % nt] - 2.0 * r[j] + r[j - 1])
+            g = fh[j] / (4.0 * h[j])
+            fu[e, j] -= 2.0 * c * g
+            f_prev[e, j] = (c - a) * g
+            f_next[e, j] = (a + c) * g
 
 
 def time_samples(basis: HarmonicBasis, X, n_samples=1024, derivative=False, w=None):

@@ -142,7 +142,7 @@ def test_jacobian_driveline_grazing_sample():
     z sech^2 term is what the Jacobian must carry there (step 1e-13 m << 1/sigma_g)."""
     sys = driveline_system()
     p = geardyn.paper_parameters()
-    basis = hbm.HarmonicBasis(3, 1)
+    basis = hbm.HarmonicBasis(3, 1, quadrature="point")
     X = driveline_state(sys, basis, 0.3 * p.b, RNG_SEED + 99)
     rho_u = (basis.E @ X)[:, 2]
     j = int(np.argmin(np.abs(rho_u - 0.5 * p.b)))
@@ -259,3 +259,93 @@ def test_excitation_order_placement():
     expect[3], expect[4] = 2.0, 3.0       # k = 2
     expect[5], expect[6] = 5.0, 7.0       # k = 3
     assert np.array_equal(F, expect)
+
+
+# ------------------------------------------------------------------ cell quadrature
+def test_gear_force_mean_is_the_mean_of_the_law():
+    """gear_force_mean = the average of Eq. (7a) (sigma_g = inf) over [rho - h, rho + h],
+    by a 20001-point midpoint rule, and its partials = central differences."""
+    kg, b = 2.7e8, 1e-4
+    par = np.array([kg, b, np.inf])
+    rho = np.array([-0.9, -0.55, -0.5, -0.45, 0.0, 0.3, 0.49, 0.5, 0.52, 0.8]) * b
+    h = np.array([0.1, 0.2, 0.03, 0.07, 0.4, 0.25, 0.02, 0.3, 0.01, 0.2]) * b
+    F, dF, dFh = np.empty_like(rho), np.empty_like(rho), np.empty_like(rho)
+    forces.gear_force_mean(rho, h, par, F, dF, dFh)
+    s = (np.arange(20001) + 0.5) / 20001 * 2 - 1
+    for j in range(rho.size):
+        f, _, _ = forces.evaluate(forces.KIND_GEAR, par, rho[j] + h[j] * s)
+        assert abs(F[j] - f.mean()) <= 1e-7 * kg * b, j
+
+    def mean(r, hh):
+        out = np.empty(1)
+        forces.gear_force_mean(np.array([r]), np.array([hh]), par, out, np.empty(1), np.empty(1))
+        return out[0]
+    e = 1e-9 * b
+    for j in range(rho.size):
+        assert abs((mean(rho[j] + e, h[j]) - mean(rho[j] - e, h[j])) / (2 * e) - dF[j]) <= 1e-5 * kg
+        assert abs((mean(rho[j], h[j] + e) - mean(rho[j], h[j] - e)) / (2 * e) - dFh[j]) <= 1e-5 * kg
+    # one-sided intervals: the sample itself
+    f, fu, _ = forces.evaluate(forces.KIND_GEAR, par, rho[[0, 4, 9]])
+    assert np.allclose(F[[0, 4, 9]], f, rtol=1e-14, atol=0) and np.allclose(dF[[0, 4, 9]], fu)
+
+
+@pytest.mark.parametrize("state", ["contact", "backlash"])
+def test_cell_quadrature_jacobian_fd(state):
+    """The cell means' neighbour terms in dR/dX against finite differences."""
+    sys = driveline_system(zeta=0.013)
+    p = geardyn.paper_parameters()
+    basis = hbm.HarmonicBasis(6, 2, quadrature="cell")
+    amp = 2e-7 if state == "contact" else 1.2 * p.b
+    X = driveline_state(sys, basis, amp, RNG_SEED + 31 + (state == "backlash"))
+    err, w_err, _ = fd_errors(nonlinear_only(sys), basis, X, 0.9 * sys.omega_ref, h_rel=1e-7)
+    assert err < 1e-6, err
+    assert w_err < 1e-6, w_err
+
+
+def test_cell_quadrature_equals_point_away_from_kinks():
+    """Gear in contact all period (no cell straddles a kink): both quadratures agree."""
+    sys = driveline_system(zeta=0.013)
+    cell, point = hbm.HarmonicBasis(6, 1, quadrature="cell"), hbm.HarmonicBasis(6, 1, quadrature="point")
+    X = driveline_state(sys, cell, 2e-7, RNG_SEED + 5)
+    assert (cell.E @ X)[:, 2].min() > 0.5 * geardyn.paper_parameters().b
+    w = 0.93 * sys.omega_ref
+    Rc, Jc, _, _ = hbm.residual(sys, cell, X, w)
+    Rp, Jp, _, _ = hbm.residual(sys, point, X, w)
+    assert np.max(np.abs(Rc - Rp)) <= 1e-12 * np.max(np.abs(Rp))
+    assert np.max(np.abs(Jc - Jp)) <= 1e-12 * np.max(np.abs(Jp))
+
+
+def test_cell_quadrature_is_C1_across_a_kink():
+    """Slide the mean of rho_u so that one sample crosses b/2: the point quadrature's
+    Jacobian jumps by about k_g / N_t there, the cell quadrature's changes in proportion
+    to the slide (C^1): the change over the 4 nm slide across the kink against the change
+    over the 2 nm slide before it (for the point quadrature that one is zero)."""
+    sys = driveline_system(zeta=0.013)
+    p = geardyn.paper_parameters(zeta=0.013)
+    jumps = {}
+    for q in ("point", "cell"):
+        basis = hbm.HarmonicBasis(3, 1, quadrature=q)
+        X = driveline_state(sys, basis, 0.3 * p.b, RNG_SEED + 99)
+        rho_u = (basis.E @ X)[:, 2]
+        j = int(np.argmin(np.abs(rho_u - 0.5 * p.b)))
+        X[0, 2] += 0.5 * p.b - rho_u[j] + 20 / p.sigma_g   # sample j 2 nm past the kink
+        out = []
+        for d in (-6e-9, -4e-9, 0.0):              # at -4, -2 and +2 nm from the kink
+            Xd = X.copy()
+            Xd[0, 2] += d
+            out.append(hbm.residual(sys, basis, Xd, sys.omega_ref)[1])
+        smooth_change = np.max(np.abs(out[1] - out[0]))
+        jumps[q] = np.max(np.abs(out[2] - out[1])) / max(smooth_change, 1e-300)
+    assert jumps["point"] > 1e3          # a jump against the smooth change
+    assert jumps["cell"] < 10            # the same order as the smooth change (2x the slide)
+
+
+def test_cell_quadrature_completes_nmax12_branch():
+    """N_max = 12, eta = 2, Case IV, zeta = 0.013 over 0.80-1.00: with the point quadrature
+    the branch stops in the grazing corners near 0.90; the cell quadrature traces it
+    without a corner rescue and finds the double-sided impact region."""
+    sys = driveline_system(case="IV", zeta=0.013)
+    br = solve_and_continue(sys, 0.80, 1.00, nmax=12, eta=2, stability=False)
+    assert br.completed, br.stop_reason
+    assert not br.extra.get("corners")
+    assert br.stats()[:, 2].min() < -0.5 * geardyn.paper_parameters().b
