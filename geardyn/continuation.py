@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -211,7 +212,7 @@ def solve_and_continue(sys, w_start, w_end, nmax, eta=1, nt=None, X0=None, stabi
     any smaller harmonic set to be padded) is the initial guess at w_start; default: the
     response of the system linearised at its static equilibrium. ``options`` go to the
     tracer (``ds, ds_min, ds_max, lam_scale, max_points, tol, max_iter, target_iter,
-    max_angle, progress``); ``quadrature`` ("cell" or "point") is the AFT's treatment of
+    max_angle, progress, hill_thread``); ``quadrature`` ("cell" or "point") is the AFT's treatment of
     the contact kinks (:mod:`geardyn.hbm`). Returns a :class:`Branch` with ``completed`` True only if
     w_end was reached; otherwise ``stop_reason`` says why.
     """
@@ -273,9 +274,27 @@ def _choose_basis(basis, X0, n, symmetry):
 
 def _trace(prob, br, X0, p_start, p_end, stability, ds=0.05, ds_min=1e-5, ds_max=0.5,
            lam_scale=0.01, max_points=3000, tol=1e-6, max_iter=20, target_iter=4,
-           max_angle=0.35, progress=None):
-    """The predictor-corrector loop of the module docstring, from (X0, p_start)."""
+           max_angle=0.35, progress=None, hill_thread=True):
+    """The predictor-corrector loop of the module docstring, from (X0, p_start).
+
+    With ``hill_thread`` the Hill eigenproblem of each point runs in one worker thread
+    while the tracer goes on (LAPACK releases the GIL); the results are collected, in
+    order, before the branch is returned, and are the same as computed inline.
+    """
+    pool = ThreadPoolExecutor(1) if stability and hill_thread else None
+    try:
+        return _trace_loop(prob, br, X0, p_start, p_end, stability, ds, ds_min, ds_max,
+                           lam_scale, max_points, tol, max_iter, target_iter, max_angle,
+                           progress, pool)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _trace_loop(prob, br, X0, p_start, p_end, stability, ds, ds_min, ds_max, lam_scale,
+                max_points, tol, max_iter, target_iter, max_angle, progress, pool):
     t0 = time.perf_counter()
+    br.extra["_pool"] = pool
     sys, basis = prob.sys0, prob.basis
     n, H = sys.n, basis.H
     m = n * H
@@ -296,6 +315,7 @@ def _trace(prob, br, X0, p_start, p_end, stability, ds=0.05, ds_min=1e-5, ds_max
         br.stop_reason = (f"no HBM solution at the start {name}={p_start}: {res.reason} "
                           f"(scaled residual {res.residual:.2e})")
         br.seconds = time.perf_counter() - t0
+        br.extra.pop("_pool", None)
         return br
     y = np.concatenate([res.y, [p_start]])
     R, Jf, aux = prob.eval(y)
@@ -379,6 +399,10 @@ def _trace(prob, br, X0, p_start, p_end, stability, ds=0.05, ds_min=1e-5, ds_max
             progress(br)
     else:
         br.stop_reason = f"max_points={max_points} reached at {name}={y[-1]:.5f}"
+    for i, fut in br.extra.pop("_hill", {}).items():
+        br.exponents[i] = ex = fut.result()
+        br.stable[i] = hill.is_stable(ex, br.w[i], br.basis.eta)
+    br.extra.pop("_pool", None)
     _flag(br)
     br.extra.pop("_z", None)
     br.seconds = time.perf_counter() - t0
@@ -519,7 +543,13 @@ def _record(br, prob, y, tan, iters, aux, Jf, stability):
     br.X.append(y[:m].reshape(basis.H, prob.n).copy())
     br.tangent.append(tan.copy())
     br.iterations.append(int(iters))
-    if stability:
+    pool = br.extra.get("_pool")
+    if stability and pool is not None:
+        br.extra.setdefault("_hill", {})[len(br) - 1] = pool.submit(
+            hill.floquet_exponents, prob.system(p), basis, w, Jf[:, :m], aux[1])
+        br.exponents.append(None)
+        br.stable.append(None)
+    elif stability:
         ex = hill.floquet_exponents(prob.system(p), basis, w, Jf[:, :m], aux[1])
         br.exponents.append(ex)
         br.stable.append(hill.is_stable(ex, w, basis.eta))

@@ -41,7 +41,6 @@ when every selected exponent has Re lambda < tol_re * W.
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 TOL_RE = 1e-6
 TOL_PD = 1e-2   # a conjugate pair with |sin(Im lambda T_b)| <= TOL_PD, Re mu < 0, is one exponent
@@ -77,7 +76,7 @@ def floquet_exponents(sys, basis, w, J, fv, return_all=False):
     A[:m, m:] = np.eye(m)
     A[m:, :m] = -BinvD0
     A[m:, m:] = -BinvD1
-    lam, V = scipy.linalg.eig(A, check_finite=False, overwrite_a=True)
+    lam, V = np.linalg.eig(A)      # LAPACK dgeev; numpy releases the GIL (threads overlap)
     Y = V[:m, :].reshape(H, n, -1)
     N = basis.nmax
     # complex-exponential coefficients c_{+k} = (a_k - i b_k)/2, c_{-k} = (a_k + i b_k)/2
