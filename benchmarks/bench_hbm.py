@@ -5,8 +5,8 @@ Case IV, zeta = 0.013, w_bar 0.80 -> 1.00:
      JIT warm-up), points, folds, completed?
   2. the same for N_max = 24;
   3. NS (geardyn.simulate_sweep, up and down) on the 41-point grid 0.80:0.005:1.00 against
-     the N_max = 6 HBM continuation, both timed in this one run: the ratio NS / HBM
-     (paper: 3 h / 89 s = 121x).
+     the N_max = 6 HBM continuation (median of --repeat runs right after the NS), both
+     timed in this one run: the ratio NS / HBM (paper: 3 h / 89 s = 121x).
 Prints one line per figure and a JSON summary as its last line. Timings are wall seconds
 on a shared 2-core machine: quote medians and the ratio, not single runs.
 
@@ -66,11 +66,13 @@ def main(argv=None):
         up = geardyn.simulate_sweep(p, grid, "up", progress=False)
         dn = geardyn.simulate_sweep(p, grid[::-1], "down", progress=False)
         t_ns = time.perf_counter() - t
-        t_hbm, br = hbm_run(sys_, 6, 2)
-        summary["hbm_vs_ns"] = dict(ns_s=t_ns, hbm_s=t_hbm, ratio=t_ns / t_hbm,
+        runs = [hbm_run(sys_, 6, 2)[0] for _ in range(a.repeat)]
+        t_hbm = statistics.median(runs)
+        summary["hbm_vs_ns"] = dict(ns_s=t_ns, hbm_s=t_hbm, hbm_runs_s=runs, ratio=t_ns / t_hbm,
                                     ns_unconverged=int((~up.converged).sum() + (~dn.converged).sum()))
-        print(f"NS up+down on 41 frequencies: {t_ns:.2f} s; HBM N_max=6 continuation: "
-              f"{t_hbm:.3f} s; NS/HBM = {t_ns / t_hbm:.0f}x (paper 121x)", flush=True)
+        print(f"NS up+down on 41 frequencies: {t_ns:.2f} s; HBM N_max=6 continuation right "
+              f"after it: median {t_hbm:.3f} s of {a.repeat} (runs {', '.join(f'{x:.3f}' for x in runs)}); "
+              f"NS/HBM = {t_ns / t_hbm:.0f}x (paper 121x)", flush=True)
     print(json.dumps(summary))
 
 

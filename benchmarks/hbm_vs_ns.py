@@ -1,8 +1,9 @@
 """HBM against NS on one frequency grid, for N_max = 6, 12, 24 (eta = 2).
 
 Where NS settles on a T-periodic response (converged, multiplicity 1), the HBM solution it
-is compared with is the stable HBM point of the branch closest in (w_bar, d4_max) at that
-w_bar (branch segments bracketing the grid frequency, interpolated linearly). Prints the
+is compared with is, of the stable HBM solutions at that w_bar (branch segments bracketing
+the grid frequency, interpolated linearly), the one nearest in (d4_max, d4_min): where
+stable solutions coexist, the one NS is on. Prints the
 largest and median deviation of d4_max and d4_min (um) per N_max, the number of grid points
 compared, and a JSON summary last. Case IV, zeta = 0.013, w_bar 0.80 ... 1.00.
 
@@ -47,7 +48,7 @@ def main(argv=None):
     summary = {}
     for nmax in a.nmax:
         df = geardyn.hbm_response(p, 0.80, 1.00, nmax=nmax, eta=2, max_points=a.max_points)
-        dmax, dmin = [], []
+        dmax, dmin, worst = [], [], []
         for sweep in ns:
             for _, row in sweep.iterrows():
                 if not row["converged"] or row.get("multiplicity", 1) != 1:
@@ -55,9 +56,12 @@ def main(argv=None):
                 cands = stable_points_at(df, row["wbar"])
                 if not cands:
                     continue
-                j = int(np.argmin([abs(c[0] - row["d4_max"]) for c in cands]))
+                dist = [np.hypot(c[0] - row["d4_max"], c[1] - row["d4_min"]) for c in cands]
+                j = int(np.argmin(dist))
                 dmax.append(abs(cands[j][0] - row["d4_max"]) * 1e3)
                 dmin.append(abs(cands[j][1] - row["d4_min"]) * 1e3)
+                worst.append((max(dmax[-1], dmin[-1]), row["wbar"], row["d4_max"], row["d4_min"],
+                              len(cands), cands[j]))
         br = df.attrs["branch"]
         summary[nmax] = dict(points_compared=len(dmax),
                              d4_max_dev_um_max=float(np.max(dmax)) if dmax else None,
@@ -70,6 +74,10 @@ def main(argv=None):
               f"{s['d4_max_dev_um_max']} um (median {s['d4_max_dev_um_median']}), |d4_min| dev max "
               f"{s['d4_min_dev_um_max']} um (median {s['d4_min_dev_um_median']}); branch "
               f"completed={br.completed}", flush=True)
+        if worst:
+            w = max(worst)
+            print(f"  largest: {w[0]:.3f} um at w_bar={w[1]:.4f}, NS (max, min) = ({w[2]:.5f}, "
+                  f"{w[3]:.5f}) mm, HBM ({w[5][0]:.5f}, {w[5][1]:.5f}) of {w[4]} stable candidates")
     print(json.dumps(summary))
 
 
