@@ -140,13 +140,14 @@ def residual(sys, basis: HarmonicBasis, X, w, Fhat=None, jacobian=True):
         return R.reshape(-1), None, None, (fu, fv)
     L2, L1, L0, WW = _linear_blocks(sys, b)
     # nonlinear part: G_e = P diag(fu_e) E + W P diag(fv_e) E D (+ the cell means' bands)
-    Gu = (b.P[None, :, :] * fu[:, None, :]) @ b.E
+    # as G_e = P Q_e, Q_e = diag(fu_e) E + W diag(fv_e) E D + ..., one product per element
+    Q = fu[:, :, None] * b.E[None, :, :]
     has_v = np.any(fv != 0.0, axis=1)
     if np.any(has_v):
-        Gu[has_v] += Wb * ((b.P[None, :, :] * fv[has_v, None, :]) @ b.ED)
+        Q[has_v] += Wb * (fv[has_v, :, None] * b.ED[None, :, :])
     if cell:
-        Gu += (b.P[None, :, :] * f_prev[:, None, :]) @ b.E_prev
-        Gu += (b.P[None, :, :] * f_next[:, None, :]) @ b.E_next
+        Q += f_prev[:, :, None] * b.E_prev[None, :, :] + f_next[:, :, None] * b.E_next[None, :, :]
+    Gu = b.P @ Q
     # sum_e G_e (x) w_e w_e^T in the harmonic-major layout (h n + j, k n + i)
     ne = Gu.shape[0]
     NL = (Gu.reshape(ne, H * H).T @ WW).reshape(H, H, n, n).transpose(0, 2, 1, 3)
