@@ -3,6 +3,9 @@
 These are the only implementations: the HBM (AFT, ``geardyn.hbm``) and the time
 integration (``geardyn.rk``) both call :func:`element_forces`, which dispatches on an
 integer kind to one law per element. Each law returns its analytic partial derivatives.
+The AFT's cell quadrature of the mesh kinks also needs the mean of Eq. (7a) over an
+interval of rho, :func:`gear_force_mean` (closed form from the law's potential; it reduces
+to :func:`gear_force` wherever the interval lies on one side of a kink, tested).
 
 Parameter vectors (float64):
 

@@ -39,7 +39,8 @@ computed in closed form by :func:`geardyn.forces.gear_force_mean`, with
 a_j the half-range swept by the slope, c_j the excursion at an extremum (where a_j -> 0)
 and h_0 = 1/sigma_g the law's own rounding. Where the cell lies on one side of a kink the
 mean equals the sample exactly (in free flight and in steady contact the AFT is unchanged),
-and R is C^1 in X everywhere. Its Jacobian gains the neighbour terms
+and R is C^1 in X everywhere. (A law rounded visibly, sigma_g b < 1e4, is smooth at the
+sample scale already and is sampled as it is.) Its Jacobian gains the neighbour terms
 P diag(dF/drho_{j-+1}) E_{-+1} (E_{-+1}: E shifted by one sample). ``quadrature="point"``
 samples the law (the classical AFT).
 """
@@ -180,6 +181,9 @@ def _linear_blocks(sys, basis):
     return out
 
 
+SMOOTH_LAW = 1e4   # sigma_g b below this: the tanh rounding is not negligible, no cell means
+
+
 @njit(cache=True)
 def _cell_means(kinds, offsets, pars, u, f, fu, f_prev, f_next):
     """Replace the gear samples of f, fu (n_el, nt) by their cell means (module docstring),
@@ -191,6 +195,8 @@ def _cell_means(kinds, offsets, pars, u, f, fu, f_prev, f_next):
         if kinds[e] != forces.KIND_GEAR:
             continue
         par = pars[offsets[e]:offsets[e + 1]]
+        if par[2] * par[1] < SMOOTH_LAW:
+            continue                     # a visibly rounded law: sampled as it is
         h0 = 1.0 / par[2] if math.isfinite(par[2]) else 1e-9 * par[1]
         r = u[e]
         for j in range(nt):

@@ -349,3 +349,18 @@ def test_cell_quadrature_completes_nmax12_branch():
     assert br.completed, br.stop_reason
     assert not br.extra.get("corners")
     assert br.stats()[:, 2].min() < -0.5 * geardyn.paper_parameters().b
+
+
+def test_cell_quadrature_leaves_a_rounded_law_sampled():
+    """sigma_g b < 1e4 (a law rounded over more than 1e-4 b): no cell means, the two
+    quadratures give the same residual even with samples crossing the kinks."""
+    sys = geardyn.Driveline(geardyn.paper_parameters(zeta=0.013, sigma_g=1e6)).system()
+    cell, point = hbm.HarmonicBasis(3, 1, quadrature="cell"), hbm.HarmonicBasis(3, 1, quadrature="point")
+    X = driveline_state(sys, cell, 1.2 * geardyn.paper_parameters().b, RNG_SEED + 8)
+    Rc, Jc, _, _ = hbm.residual(sys, cell, X, sys.omega_ref)
+    Rp, Jp, _, _ = hbm.residual(sys, point, X, sys.omega_ref)
+    assert np.array_equal(Rc, Rp) and np.array_equal(Jc, Jp)
+    # and the paper's law (sigma_g b = 1e6) does get them
+    sys2 = driveline_system(zeta=0.013)
+    assert not np.array_equal(hbm.residual(sys2, cell, X, sys.omega_ref)[0],
+                              hbm.residual(sys2, point, X, sys.omega_ref)[0])
