@@ -7,7 +7,13 @@ stable solutions coexist, the one NS is on. Prints the
 largest and median deviation of d4_max and d4_min (um) per N_max, the number of grid points
 compared, and a JSON summary last. Case IV, zeta = 0.013, w_bar 0.80 ... 1.00.
 
-    python benchmarks/hbm_vs_ns.py [--n 41] [--nmax 6 12 24]
+Second part (``--orbits K``, default 5): NS started from the state of K stable HBM
+solutions that leave the drive flank (min d4 < b/2 - 1 um), spread along each branch (and
+along the branch traced from 1.00 down when the one from 0.80 stops):
+d4 max/min of the HBM orbit, of the first NS period and of the last 5 of 300 periods. A true
+stable periodic orbit keeps NS on it from the first period on.
+
+    python benchmarks/hbm_vs_ns.py [--n 41] [--nmax 6 12 24] [--orbits 5]
 """
 import argparse
 import json
@@ -35,11 +41,37 @@ def stable_points_at(df, w):
     return out
 
 
+def orbit_check(p, df, k, periods=300, spp=256):
+    """NS from k stable impacting HBM solutions of the branch in df (module docstring)."""
+    br = df.attrs["branch"]
+    idx = np.flatnonzero(df["stable"].to_numpy(bool)
+                         & (df["d4_min"].to_numpy() < 0.5 * p.b * 1e3 - 1e-3))
+    out = []
+    for i in idx[np.unique(np.linspace(0, len(idx) - 1, min(k, len(idx))).round().astype(int))]:
+        x = geardyn.hbm.time_samples(br.basis, br.X[i], 1)[0]
+        v = geardyn.hbm.time_samples(br.basis, br.X[i], 1, derivative=True, w=br.w[i])[0]
+        sim = geardyn.simulate(p, br.lam[i], periods, x0=np.concatenate([x, v]),
+                               samples_per_period=spp)
+        d4 = sim.d4 * 1e3
+        r = dict(wbar=float(br.lam[i]), hbm=[float(df["d4_max"].iloc[i]), float(df["d4_min"].iloc[i])],
+                 ns_first=[float(d4[:spp].max()), float(d4[:spp].min())],
+                 ns_last=[float(d4[-5 * spp:].max()), float(d4[-5 * spp:].min())])
+        out.append(r)
+        print(f"  NS from the stable HBM orbit at w_bar={r['wbar']:.5f}: HBM max/min "
+              f"{r['hbm'][0]:.5f}/{r['hbm'][1]:.5f}, NS 1st period {r['ns_first'][0]:.5f}/"
+              f"{r['ns_first'][1]:.5f}, last 5 of {periods} {r['ns_last'][0]:.5f}/{r['ns_last'][1]:.5f} mm",
+              flush=True)
+    if not len(idx):
+        print("  no stable HBM solution leaves the drive flank")
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=41)
     ap.add_argument("--nmax", type=int, nargs="+", default=[6, 12, 24])
     ap.add_argument("--max-points", type=int, default=1500)
+    ap.add_argument("--orbits", type=int, default=5)
     a = ap.parse_args(argv)
     p = geardyn.paper_parameters(case="IV", zeta=0.013)
     grid = np.round(np.linspace(0.80, 1.00, a.n), 6)
@@ -78,6 +110,11 @@ def main(argv=None):
             w = max(worst)
             print(f"  largest: {w[0]:.3f} um at w_bar={w[1]:.4f}, NS (max, min) = ({w[2]:.5f}, "
                   f"{w[3]:.5f}) mm, HBM ({w[5][0]:.5f}, {w[5][1]:.5f}) of {w[4]} stable candidates")
+        s["orbits"] = orbit_check(p, df, a.orbits)
+        if not br.completed:
+            print(f"  the branch traced from 0.80 stopped; from 1.00 down:")
+            s["orbits_from_1.00"] = orbit_check(
+                p, geardyn.hbm_response(p, 1.00, 0.80, nmax=nmax, eta=2, max_points=a.max_points), a.orbits)
     print(json.dumps(summary))
 
 
