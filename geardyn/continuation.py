@@ -212,7 +212,7 @@ def solve_and_continue(sys, w_start, w_end, nmax, eta=1, nt=None, X0=None, stabi
     any smaller harmonic set to be padded) is the initial guess at w_start; default: the
     response of the system linearised at its static equilibrium. ``options`` go to the
     tracer (``ds, ds_min, ds_max, lam_scale, max_points, tol, max_iter, target_iter,
-    max_angle, progress, hill_thread``); ``quadrature`` ("cell" or "point") is the AFT's treatment of
+    max_angle, progress, hill_workers``); ``quadrature`` ("cell" or "point") is the AFT's treatment of
     the contact kinks (:mod:`geardyn.hbm`). Returns a :class:`Branch` with ``completed`` True only if
     w_end was reached; otherwise ``stop_reason`` says why.
     """
@@ -274,14 +274,17 @@ def _choose_basis(basis, X0, n, symmetry):
 
 def _trace(prob, br, X0, p_start, p_end, stability, ds=0.05, ds_min=1e-5, ds_max=0.5,
            lam_scale=0.01, max_points=3000, tol=1e-6, max_iter=20, target_iter=4,
-           max_angle=0.35, progress=None, hill_thread=True):
+           max_angle=0.35, progress=None, hill_workers=2):
     """The predictor-corrector loop of the module docstring, from (X0, p_start).
 
-    With ``hill_thread`` the Hill eigenproblem of each point runs in one worker thread
-    while the tracer goes on (LAPACK releases the GIL); the results are collected, in
-    order, before the branch is returned, and are the same as computed inline.
+    With ``hill_workers`` > 0 the Hill eigenproblem of each point runs in that many worker
+    threads while the tracer goes on (LAPACK releases the GIL); the results are collected,
+    in order, before the branch is returned, and are the same as computed inline
+    (``hill_workers=0``).
     """
-    pool = ThreadPoolExecutor(1) if stability and hill_thread else None
+    if not isinstance(hill_workers, (int, np.integer)) or hill_workers < 0:
+        raise ValueError(f"hill_workers: must be an integer >= 0, got {hill_workers!r}")
+    pool = ThreadPoolExecutor(int(hill_workers)) if stability and hill_workers else None
     try:
         return _trace_loop(prob, br, X0, p_start, p_end, stability, ds, ds_min, ds_max,
                            lam_scale, max_points, tol, max_iter, target_iter, max_angle,

@@ -364,12 +364,18 @@ def test_failures_are_reported():
 
 
 def test_hill_in_worker_thread_is_the_inline_result():
-    """Hill computed in the tracer's worker thread (default) and inline give the same
+    """Hill computed in the tracer's worker threads (default) and inline give the same
     exponents, stability and flags at every point (driveline through both folds)."""
     sys = geardyn.Driveline(geardyn.paper_parameters(case="IV", zeta=0.013)).system()
-    a = solve_and_continue(sys, 0.86, 0.95, nmax=4, eta=2, hill_thread=True)
-    b = solve_and_continue(sys, 0.86, 0.95, nmax=4, eta=2, hill_thread=False)
+    a = solve_and_continue(sys, 0.86, 0.95, nmax=4, eta=2)                  # 2 workers
+    b = solve_and_continue(sys, 0.86, 0.95, nmax=4, eta=2, hill_workers=0)  # inline
     assert a.completed and len(a) == len(b) and sum(a.fold) >= 2
     assert all(np.array_equal(x, y) for x, y in zip(a.exponents, b.exponents))
     assert a.stable == b.stable and a.bifurcation == b.bifurcation
     assert "_pool" not in a.extra and "_hill" not in a.extra
+
+
+def test_hill_workers_refused():
+    sys = geardyn.Driveline(geardyn.paper_parameters(case="IV", zeta=0.013)).system()
+    with pytest.raises(ValueError, match="hill_workers"):
+        solve_and_continue(sys, 0.86, 0.87, nmax=2, eta=1, hill_workers=-1)
