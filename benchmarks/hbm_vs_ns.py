@@ -48,18 +48,17 @@ def orbit_check(p, df, k, periods=300, spp=256):
                          & (df["d4_min"].to_numpy() < 0.5 * p.b * 1e3 - 1e-3))
     out = []
     for i in idx[np.unique(np.linspace(0, len(idx) - 1, min(k, len(idx))).round().astype(int))]:
-        x = geardyn.hbm.time_samples(br.basis, br.X[i], 1)[0]
-        v = geardyn.hbm.time_samples(br.basis, br.X[i], 1, derivative=True, w=br.w[i])[0]
-        sim = geardyn.simulate(p, br.lam[i], periods, x0=np.concatenate([x, v]),
-                               samples_per_period=spp)
+        sim = geardyn.simulate(p, br.lam[i], periods, x0=br.state(i), samples_per_period=spp)
         d4 = sim.d4 * 1e3
         r = dict(wbar=float(br.lam[i]), hbm=[float(df["d4_max"].iloc[i]), float(df["d4_min"].iloc[i])],
                  ns_first=[float(d4[:spp].max()), float(d4[:spp].min())],
-                 ns_last=[float(d4[-5 * spp:].max()), float(d4[-5 * spp:].min())])
+                 ns_last=[float(d4[-5 * spp:].max()), float(d4[-5 * spp:].min())],
+                 return_residual=br.return_residual(i))
         out.append(r)
         print(f"  NS from the stable HBM orbit at w_bar={r['wbar']:.5f}: HBM max/min "
               f"{r['hbm'][0]:.5f}/{r['hbm'][1]:.5f}, NS 1st period {r['ns_first'][0]:.5f}/"
-              f"{r['ns_first'][1]:.5f}, last 5 of {periods} {r['ns_last'][0]:.5f}/{r['ns_last'][1]:.5f} mm",
+              f"{r['ns_first'][1]:.5f}, last 5 of {periods} {r['ns_last'][0]:.5f}/{r['ns_last'][1]:.5f} mm; "
+              f"return residual {r['return_residual']:.2e}",
               flush=True)
     if not len(idx):
         print("  no stable HBM solution leaves the drive flank")

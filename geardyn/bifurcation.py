@@ -155,13 +155,6 @@ def _same(sys, X1, X2, tol=SAME_TOL):
     return bool(np.max(np.abs((X1 - X2) / sys.x_scale[None, :])) < tol)
 
 
-def _state0(basis, X, w):
-    """[x(0), x'(0)] of harmonics X (the excitation phase is zero at t = 0)."""
-    x = hbm.time_samples(basis, X, 1)[0]
-    v = hbm.time_samples(basis, X, 1, derivative=True, w=w)[0]
-    return np.concatenate([x, v])
-
-
 # ----------------------------------------------------------------------- one curve
 class _Curve:
     """A connected curve: its legs (Branch objects) traced down and up from one start."""
@@ -889,7 +882,7 @@ def hbm_solutions_at(df: pd.DataFrame, ratio: float, params: Parameters | None =
         st, _ = _stability(sys, basis, X, w)
         out.append(dict(branch=s["branch"], converged=True, X=Xf,
                         d4=_stats(sys, basis, X, "d4", 1e3), stable=bool(st),
-                        state=_state0(basis, X, w)))
+                        state=hbm.start_state(basis, X, w)))
     ok = sorted((o for o in out if o["converged"]), key=lambda o: o["d4"][0] - o["d4"][2])
     return ok + [o for o in out if not o["converged"]]
 
@@ -950,7 +943,7 @@ def cross_check(df: pd.DataFrame, ratios=None, params: Parameters | None = None,
             starts = [("low", r, stable[0]["state"], labels[id(stable[0])]),
                       ("high", r, stable[-1]["state"], labels[id(stable[-1])])]
         else:
-            starts = [(lab, 1.0, _state0(full, s["X"], w), None)
+            starts = [(lab, 1.0, hbm.start_state(full, s["X"], w), None)
                       for lab, s in zip(("low", "high"), (nominal[0], nominal[-1]))] \
                 if nominal else []
             if len(nominal) == 1:

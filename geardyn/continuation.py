@@ -77,6 +77,28 @@ class Branch:
         """The base period 2 pi eta / w (s) of the basis the point was computed in."""
         return 2 * np.pi * self.basis.eta / self.w[i]
 
+    def state(self, i):
+        """[x(0), x'(0)] of point i at excitation phase zero (a start for the integrator)."""
+        return hbm.start_state(self.basis, self.X[i], self.w[i])
+
+    def return_residual(self, i, tol=1e-8):
+        """Shooting check of point i: RMS of (y(T_b) - y(0)) / rk.state_scale, y integrated
+        over one base period T_b by geardyn.rk (the same force laws) from :meth:`state`.
+
+        A true periodic orbit comes back to within the HBM truncation error; a spurious
+        HBM solution (a truncation artefact with no orbit of the equations nearby) does
+        not. Hill's stability is a statement about the truncated system only, so this is
+        the check to make before reading an HBM point as a motion. Non-finite when the
+        integration fails.
+        """
+        from . import rk
+        w = self.w[i]
+        y0 = self.state(i)
+        r = rk.integrate(self.system, w, 0.0, self.period(i), y0, tol=tol)
+        if not r.success:
+            return float("nan")
+        return float(np.sqrt(np.mean(((r.y[:y0.size] - y0) / rk.state_scale(self.system, w)) ** 2)))
+
     def stats(self, output="d4", n_samples=1024):
         """(max, mean, min) of an output along the branch: array (len, 3), system units."""
         vec = self.system.output(output)

@@ -221,3 +221,10 @@ def time_samples(basis: HarmonicBasis, X, n_samples=1024, derivative=False, w=No
     if derivative:
         return (w / basis.eta) * (E @ (basis.D @ X))
     return E @ X
+
+
+def start_state(basis: HarmonicBasis, X, w):
+    """[x(0), x'(0)] of harmonics X at excitation phase zero (a start for geardyn.rk)."""
+    x = time_samples(basis, X, 1)[0]
+    v = time_samples(basis, X, 1, derivative=True, w=w)[0]
+    return np.concatenate([x, v])

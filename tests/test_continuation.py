@@ -379,3 +379,22 @@ def test_hill_workers_refused():
     sys = geardyn.Driveline(geardyn.paper_parameters(case="IV", zeta=0.013)).system()
     with pytest.raises(ValueError, match="hill_workers"):
         solve_and_continue(sys, 0.86, 0.87, nmax=2, eta=1, hill_workers=-1)
+
+
+def test_return_residual_tells_true_orbits_from_spurious_ones():
+    """Branch.return_residual (one base period of geardyn.rk from the HBM state):
+    Duffing with 9 harmonics and the driveline off contact loss come back to within the
+    truncation error; the Hill-stable double-sided points of the N_max = 12 driveline
+    branch (Case IV, zeta = 0.013) do not - they are not orbits of the equations."""
+    duff = duffing()
+    br = solve_and_continue(duff, 0.5, 0.6, nmax=9, eta=1, stability=False, lam_scale=1.0)
+    assert br.completed and br.return_residual(len(br) - 1) < 1e-6
+    sys = geardyn.Driveline(geardyn.paper_parameters(case="IV", zeta=0.013)).system()
+    br = solve_and_continue(sys, 0.80, 1.00, nmax=12, eta=2)
+    lam = np.array(br.lam)
+    st = br.stats()
+    assert br.return_residual(int(np.argmin(np.abs(lam - 0.85)))) < 1e-3
+    half_b = 0.5 * geardyn.paper_parameters().b
+    double = [i for i in range(len(br)) if br.stable[i] and st[i, 2] < -half_b + 1e-6]
+    assert len(double) >= 3
+    assert min(br.return_residual(i) for i in double[::max(1, len(double) // 4)]) > 0.05
