@@ -81,9 +81,11 @@ class Branch:
         """[x(0), x'(0)] of point i at excitation phase zero (a start for the integrator)."""
         return hbm.start_state(self.basis, self.X[i], self.w[i])
 
-    def return_residual(self, i, tol=1e-8):
+    def return_residual(self, i, tol=1e-8, system=None):
         """Shooting check of point i: RMS of (y(T_b) - y(0)) / rk.state_scale, y integrated
         over one base period T_b by geardyn.rk (the same force laws) from :meth:`state`.
+        On a branch in a model parameter pass ``system``, the System at that point's
+        parameter value (the branch only holds the one at its start).
 
         A true periodic orbit comes back to within the HBM truncation error; a spurious
         HBM solution (a truncation artefact with no orbit of the equations nearby) does
@@ -92,12 +94,17 @@ class Branch:
         integration fails.
         """
         from . import rk
+        if system is None:
+            if self.param_name != "wbar":
+                raise ValueError(f"system: this branch runs in {self.param_name!r}; pass the "
+                                 f"System at {self.param_name} = {self.lam[i]!r}")
+            system = self.system
         w = self.w[i]
         y0 = self.state(i)
-        r = rk.integrate(self.system, w, 0.0, self.period(i), y0, tol=tol)
+        r = rk.integrate(system, w, 0.0, self.period(i), y0, tol=tol)
         if not r.success:
             return float("nan")
-        return float(np.sqrt(np.mean(((r.y[:y0.size] - y0) / rk.state_scale(self.system, w)) ** 2)))
+        return float(np.sqrt(np.mean(((r.y[:y0.size] - y0) / rk.state_scale(system, w)) ** 2)))
 
     def stats(self, output="d4", n_samples=1024):
         """(max, mean, min) of an output along the branch: array (len, 3), system units."""
@@ -201,16 +208,25 @@ class _ParameterProblem(_Problem):
         p = float(y[self.m])
         h = self.rel_step * max(abs(p), 1.0)
         try:
-            sysp, s_plus, s_minus = self.system(p), self.system(p + h), self.system(p - h)
+            sysp = self.system(p)
         except ValueError:
             # a Newton iterate outside the parameter's valid range (e.g. a negative
             # stiffness): a non-finite residual, which Newton's line search backs off from
             nan = np.full(self.m, np.nan)
             return nan, np.full((self.m, self.m + 1), np.nan), None
         R, J, _, aux = hbm.residual(sysp, self.basis, X, self.w_fixed)
-        Rp = hbm.residual(s_plus, self.basis, X, self.w_fixed, jacobian=False)[0]
-        Rm = hbm.residual(s_minus, self.basis, X, self.w_fixed, jacobian=False)[0]
-        return R, np.column_stack([J, (Rp - Rm) / (2 * h)]), aux
+        side = []
+        for q in (p + h, p - h):
+            try:
+                side.append(hbm.residual(self.system(q), self.basis, X, self.w_fixed,
+                                         jacobian=False)[0])
+            except ValueError:      # p within h of the valid range's edge: one-sided
+                side.append(R)
+        if side[0] is R and side[1] is R:
+            raise ValueError(f"{self.__class__.__name__}: no valid parameter within {h:g} of "
+                             f"p = {p!r} for the difference dR/dp")
+        dRdp = (side[0] - side[1]) / (h * ((side[0] is not R) + (side[1] is not R)))
+        return R, np.column_stack([J, dRdp]), aux
 
 
 def _tangent(Jfull_scaled, t_prev):
@@ -302,7 +318,8 @@ def _trace(prob, br, X0, p_start, p_end, stability, ds=0.05, ds_min=1e-5, ds_max
     With ``hill_workers`` > 0 the Hill eigenproblem of each point runs in that many worker
     threads while the tracer goes on (LAPACK releases the GIL); the results are collected,
     in order, before the branch is returned, and are the same as computed inline
-    (``hill_workers=0``).
+    (``hill_workers=0``). A ``progress`` callback sees ``stable[-1]`` and ``exponents[-1]``
+    as None while that point's Hill problem is pending (inline: already set).
     """
     if not isinstance(hill_workers, (int, np.integer)) or hill_workers < 0:
         raise ValueError(f"hill_workers: must be an integer >= 0, got {hill_workers!r}")

@@ -36,11 +36,16 @@ computed in closed form by :func:`geardyn.forces.gear_force_mean`, with
     h_j = sqrt(a_j^2 + c_j^2 + h_0^2),  a_j = (rho_{j+1} - rho_{j-1}) / 4,
                                         c_j = (rho_{j+1} - 2 rho_j + rho_{j-1}) / 4,
 
-a_j the half-range swept by the slope, c_j the excursion at an extremum (where a_j -> 0)
-and h_0 = 1/sigma_g the law's own rounding. Where the cell lies on one side of a kink the
-mean equals the sample exactly (in free flight and in steady contact the AFT is unchanged),
-and R is C^1 in X everywhere. (A law rounded visibly, sigma_g b < 1e4, is smooth at the
-sample scale already and is sampled as it is.) Its Jacobian gains the neighbour terms
+a_j the half-range swept by the slope (exact for rho linear across the cell) and c_j a
+smoothing width at an extremum, where a_j -> 0 (of the order of the one-sided excursion
+there, |rho''| dt^2 / 8, not equal to it: at extrema the mean is a consistent O(dt^2)
+smoothing, not the exact cell average), and h_0 = 1/sigma_g the law's own rounding. Where
+the interval lies on one side of a kink the mean equals the sample exactly (in free flight
+and in steady contact the AFT is unchanged), and R is C^1 in X everywhere. The mean is that
+of the sharp dead zone: for the paper's sigma_g b = 1e6 the tanh rounding changes it by less
+than k_g / sigma_g. A law rounded more visibly (sigma_g b < 1e4, where that bound is no longer
+small against the forces) is sampled as it is; if its rounding is still narrower than the
+cells, the sample-crossing corners are then back. Its Jacobian gains the neighbour terms
 P diag(dF/drho_{j-+1}) E_{-+1} (E_{-+1}: E shifted by one sample). ``quadrature="point"``
 samples the law (the classical AFT).
 """
@@ -197,7 +202,7 @@ def _cell_means(kinds, offsets, pars, u, f, fu, f_prev, f_next):
         par = pars[offsets[e]:offsets[e + 1]]
         if par[2] * par[1] < SMOOTH_LAW:
             continue                     # a visibly rounded law: sampled as it is
-        h0 = 1.0 / par[2] if math.isfinite(par[2]) else 1e-9 * par[1]
+        h0 = 1.0 / par[2] if math.isfinite(par[2]) else max(1e-9 * par[1], 1e-18)
         r = u[e]
         for j in range(nt):
             a = 0.25 * (r[(j + 1) % nt] - r[j - 1])

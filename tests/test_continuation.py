@@ -398,3 +398,34 @@ def test_return_residual_tells_true_orbits_from_spurious_ones():
     double = [i for i in range(len(br)) if br.stable[i] and st[i, 2] < -half_b + 1e-6]
     assert len(double) >= 3
     assert min(br.return_residual(i) for i in double[::max(1, len(double) // 4)]) > 0.05
+
+
+def test_return_residual_on_a_parameter_branch_needs_its_system():
+    """A branch in the forcing amplitude: the check integrates the System at that point's
+    parameter value, which the caller passes; without it the call is refused."""
+    w = 0.6
+    br0 = solve_and_continue(duffing(F=0.4), 0.5, w, nmax=9, eta=1, lam_scale=1.0, stability=False)
+    br = continue_parameter(lambda p: duffing(F=p), 0.4, 0.8, w, br0.X[-1], nmax=9, eta=1,
+                            stability=False, param_name="F")
+    assert br.completed, br.stop_reason
+    i = len(br) - 1
+    with pytest.raises(ValueError, match="system"):
+        br.return_residual(i)
+    assert br.return_residual(i, system=duffing(F=br.lam[i])) < 1e-6
+    assert br.return_residual(i, system=duffing(F=0.4)) > 1e-2     # the wrong system shows
+
+
+def test_continue_parameter_from_the_edge_of_its_valid_range():
+    """The damping c may not be negative; a continuation starting at c = 0 uses a one-sided
+    dR/dp there instead of failing at the start, and backs off from c < 0 iterates."""
+    def system_of(c):
+        if c < 0:
+            raise ValueError(f"c: must be >= 0, got {c}")
+        return duffing(c=c)
+    w = 1.3
+    br0 = solve_and_continue(duffing(c=0.0), 1.6, w, nmax=3, eta=1, lam_scale=1.0, stability=False)
+    assert br0.completed
+    br = continue_parameter(system_of, 0.0, 0.2, w, br0.X[-1], nmax=3, eta=1, lam_scale=0.1,
+                            stability=False, param_name="c")
+    assert br.completed, br.stop_reason
+    assert min(br.lam) >= 0.0
