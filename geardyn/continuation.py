@@ -21,7 +21,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from . import hbm, hill
+from . import hbm, hill, rk
 from .newton import newton
 
 
@@ -93,7 +93,6 @@ class Branch:
         the check to make before reading an HBM point as a motion. Non-finite when the
         integration fails.
         """
-        from . import rk
         if system is None:
             if self.param_name != "wbar":
                 raise ValueError(f"system: this branch runs in {self.param_name!r}; pass the "
@@ -215,17 +214,19 @@ class _ParameterProblem(_Problem):
             nan = np.full(self.m, np.nan)
             return nan, np.full((self.m, self.m + 1), np.nan), None
         R, J, _, aux = hbm.residual(sysp, self.basis, X, self.w_fixed)
-        side = []
+        pts, vals = [], []            # the stencil p +- h; one-sided at the valid range's edge
         for q in (p + h, p - h):
             try:
-                side.append(hbm.residual(self.system(q), self.basis, X, self.w_fixed,
+                vals.append(hbm.residual(self.system(q), self.basis, X, self.w_fixed,
                                          jacobian=False)[0])
-            except ValueError:      # p within h of the valid range's edge: one-sided
-                side.append(R)
-        if side[0] is R and side[1] is R:
-            raise ValueError(f"{self.__class__.__name__}: no valid parameter within {h:g} of "
-                             f"p = {p!r} for the difference dR/dp")
-        dRdp = (side[0] - side[1]) / (h * ((side[0] is not R) + (side[1] is not R)))
+                pts.append(q)
+            except ValueError:
+                pass
+        if not pts:
+            raise ValueError(f"p: no valid parameter within {h:g} of {p!r} for dR/dp")
+        if len(pts) == 1:
+            pts, vals = pts + [p], vals + [R]
+        dRdp = (vals[0] - vals[1]) / (pts[0] - pts[1])
         return R, np.column_stack([J, dRdp]), aux
 
 

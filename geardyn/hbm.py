@@ -135,7 +135,8 @@ def residual(sys, basis: HarmonicBasis, X, w, Fhat=None, jacobian=True):
     v = Wb * (sys.W @ (b.ED @ X).T)    # and their rates
     f, fu, fv = np.empty_like(u), np.empty_like(u), np.empty_like(u)
     forces.element_forces(sys.kinds, sys.offsets, sys.pars, u, v, f, fu, fv)
-    cell = b.quadrature == "cell" and bool(np.any(sys.kinds == forces.KIND_GEAR))
+    gear = sys.kinds == forces.KIND_GEAR
+    cell = b.quadrature == "cell" and bool(np.any(gear))
     if cell:
         f_prev, f_next = np.zeros_like(u), np.zeros_like(u)
         _cell_means(sys.kinds, sys.offsets, sys.pars, u, f, fu, f_prev, f_next)
@@ -152,12 +153,9 @@ def residual(sys, basis: HarmonicBasis, X, w, Fhat=None, jacobian=True):
     if np.any(has_v):
         Q[has_v] += Wb * (fv[has_v, :, None] * b.ED[None, :, :])
     if cell:
-        Q += f_prev[:, :, None] * b.E_prev[None, :, :] + f_next[:, :, None] * b.E_next[None, :, :]
-    Gu = b.P @ Q
-    # sum_e G_e (x) w_e w_e^T in the harmonic-major layout (h n + j, k n + i)
-    ne = Gu.shape[0]
-    NL = (Gu.reshape(ne, H * H).T @ WW).reshape(H, H, n, n).transpose(0, 2, 1, 3)
-    J = NL.reshape(H * n, H * n) + (Wb * Wb) * L2 + Wb * L1 + L0
+        Q[gear] += (f_prev[gear, :, None] * b.E_prev[None, :, :]
+                    + f_next[gear, :, None] * b.E_next[None, :, :])
+    J = element_blocks(b.P @ Q, WW, n) + (Wb * Wb) * L2 + Wb * L1 + L0
     # dR/dw = (1/eta) dR/dW
     dR = 2 * Wb * (b.D @ DX @ sys.M) + DX @ sys.C
     if np.any(has_v):
@@ -165,6 +163,14 @@ def residual(sys, basis: HarmonicBasis, X, w, Fhat=None, jacobian=True):
         dR += b.P @ ((fv * dv).T @ sys.W)
     Jw = dR.reshape(-1) / b.eta
     return R.reshape(-1), J, Jw, (fu, fv)
+
+
+def element_blocks(G, WW, n):
+    """sum_e G_e (x) w_e w_e^T in the flattened harmonic-major layout (h n + j, k n + i):
+    G (n_el, H, H) harmonic blocks, WW (n_el, n*n) the flattened w_e w_e^T."""
+    ne, H = G.shape[0], G.shape[1]
+    B = (G.reshape(ne, H * H).T @ WW).reshape(H, H, n, n).transpose(0, 2, 1, 3)
+    return B.reshape(H * n, H * n)
 
 
 def _linear_blocks(sys, basis):
@@ -194,8 +200,7 @@ def _cell_means(kinds, offsets, pars, u, f, fu, f_prev, f_next):
     """Replace the gear samples of f, fu (n_el, nt) by their cell means (module docstring),
     in place, and write dF_j/drho_{j-1}, dF_j/drho_{j+1} into f_prev, f_next."""
     nt = u.shape[1]
-    h = np.empty(nt)
-    fh = np.empty(nt)
+    a, c, h, fh = np.empty(nt), np.empty(nt), np.empty(nt), np.empty(nt)
     for e in range(kinds.shape[0]):
         if kinds[e] != forces.KIND_GEAR:
             continue
@@ -205,17 +210,15 @@ def _cell_means(kinds, offsets, pars, u, f, fu, f_prev, f_next):
         h0 = 1.0 / par[2] if math.isfinite(par[2]) else max(1e-9 * par[1], 1e-18)
         r = u[e]
         for j in range(nt):
-            a = 0.25 * (r[(j + 1) % nt] - r[j - 1])
-            c = 0.25 * (r[(j + 1) % nt] - 2.0 * r[j] + r[j - 1])
-            h[j] = math.sqrt(a * a + c * c + h0 * h0)
+            a[j] = 0.25 * (r[(j + 1) % nt] - r[j - 1])
+            c[j] = 0.25 * (r[(j + 1) % nt] - 2.0 * r[j] + r[j - 1])
+            h[j] = math.sqrt(a[j] * a[j] + c[j] * c[j] + h0 * h0)
         forces.gear_force_mean(r, h, par, f[e], fu[e], fh)
         for j in range(nt):
-            a = 0.25 * (r[(j + 1) % nt] - r[j - 1])
-            c = 0.25 * (r[(j + 1) % nt] - 2.0 * r[j] + r[j - 1])
             g = fh[j] / (4.0 * h[j])
-            fu[e, j] -= 2.0 * c * g
-            f_prev[e, j] = (c - a) * g
-            f_next[e, j] = (a + c) * g
+            fu[e, j] -= 2.0 * c[j] * g
+            f_prev[e, j] = (c[j] - a[j]) * g
+            f_next[e, j] = (a[j] + c[j]) * g
 
 
 def time_samples(basis: HarmonicBasis, X, n_samples=1024, derivative=False, w=None):

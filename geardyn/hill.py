@@ -42,6 +42,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import hbm
+
 TOL_RE = 1e-6
 TOL_PD = 1e-2   # a conjugate pair with |sin(Im lambda T_b)| <= TOL_PD, Re mu < 0, is one exponent
 
@@ -52,12 +54,14 @@ def hill_matrices(sys, basis, w, J, fv):
     n, H = sys.n, b.H
     Wb = w / b.eta
     D1 = np.einsum("hk,ij->hjki", 2 * Wb * b.D, sys.M) + np.einsum("hk,ij->hjki", np.eye(H), sys.C)
+    D1 = D1.reshape(H * n, H * n)
     has_v = np.any(fv != 0.0, axis=1)
     if np.any(has_v):
-        Gv = (b.P[None, :, :] * fv[has_v, None, :]) @ b.E
-        D1 += np.einsum("ehk,ej,ei->hjki", Gv, sys.W[has_v], sys.W[has_v])
+        Gv = b.P @ (fv[has_v, :, None] * b.E[None, :, :])
+        WW = (sys.W[has_v, :, None] * sys.W[has_v, None, :]).reshape(-1, n * n)
+        D1 += hbm.element_blocks(Gv, WW, n)
     D2 = np.einsum("hk,ij->hjki", np.eye(H), sys.M)
-    return J, D1.reshape(H * n, H * n), D2.reshape(H * n, H * n)
+    return J, D1, D2.reshape(H * n, H * n)
 
 
 def floquet_exponents(sys, basis, w, J, fv, return_all=False):
