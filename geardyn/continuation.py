@@ -7,9 +7,13 @@ w_bar). In scaled unknowns z = [X / x_scale, lam / lam_scale] the branch is foll
     corrector   R(z) = 0,  t_i . (z - z_p) = 0     (Newton, geardyn.newton)
 
 Step control: ds grows by up to 2x when the corrector needs few iterations and is halved
-on failure (no convergence, or a turn of the tangent by more than ``max_angle``) down to
-``ds_min``, where the continuation stops and says so. A fold is flagged where the
-lam-component of the tangent changes sign. Hill stability (geardyn.hill) is computed at
+on failure (no convergence, a turn of the tangent by more than ``max_angle``, or a flip of
+the orientation sign det [J_z; t^T]) down to ``ds_min``, where the continuation stops and
+says so. The orientation is constant along a branch, through its folds; a step that lands
+on the other leg of a fold tighter than itself flips it (the N_max = 24 branch has folds
+that turn through 2 rad within 1e-4 of arclength), and is retried shorter. A flip is
+accepted at the smallest step only (a simple branch point flips it too). A fold is
+flagged where the lam-component of the tangent changes sign. Hill stability (geardyn.hill) is computed at
 every point when ``stability=True``; period-doubling (a real multiplier crossing -1),
 branch points (+1 without a fold) and Neimark-Sacker crossings are flagged from it.
 """
@@ -20,9 +24,10 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+import scipy.linalg
 
 from . import hbm, hill, rk
-from .newton import newton
+from .newton import newton, newton_hbm
 
 
 @dataclasses.dataclass
@@ -178,6 +183,16 @@ class _Problem:
         R, J, Jw, aux = hbm.residual(self.sys0, self.basis, X, self.w(y[self.m]), self.Fhat)
         return R, np.column_stack([J, Jw * self.sys0.omega_ref]), aux
 
+    def solve_fixed(self, x0, p, s_x, s_r, tol, max_iter):
+        """Newton on R(X, p) = 0 at fixed p; the result's J is [dR/dX | dR/dp]."""
+        return newton_hbm(self.sys0, self.basis, self.Fhat, x0, s_x, s_r, p=p, tol_r=tol,
+                          tol_x=tol, max_iter=max_iter)
+
+    def solve_arc(self, yp, zt, s, s_r, tol, max_iter):
+        """Newton on R(y) = 0, zt . (y - yp) / s = 0 from yp; J as in solve_fixed."""
+        return newton_hbm(self.sys0, self.basis, self.Fhat, yp, s, s_r, zt=zt, yp=yp,
+                          tol_r=tol, tol_x=tol, max_iter=max_iter)
+
 
 class _ParameterProblem(_Problem):
     """The same for a model parameter p at a fixed frequency; dR/dp by central differences.
@@ -229,18 +244,51 @@ class _ParameterProblem(_Problem):
         dRdp = (vals[0] - vals[1]) / (pts[0] - pts[1])
         return R, np.column_stack([J, dRdp]), aux
 
+    def solve_fixed(self, x0, p, s_x, s_r, tol, max_iter):
+        m = self.m
+
+        def fun(xv):
+            R, Jf, aux = self.eval(np.concatenate([xv, [p]]))
+            return R, Jf[:, :m], (Jf, aux)
+        return _unpack(newton(fun, x0, s_x, s_r, tol_r=tol, tol_x=tol, max_iter=max_iter))
+
+    def solve_arc(self, yp, zt, s, s_r, tol, max_iter):
+        def fun(yv):
+            R, Jf, aux = self.eval(yv)
+            g = zt @ ((yv - yp) / s)
+            return np.concatenate([R, [g]]), np.vstack([Jf, (zt / s)[None, :]]), (Jf, aux)
+        return _unpack(newton(fun, yp, s, s_r, tol_r=tol, tol_x=tol, max_iter=max_iter))
+
+
+def _unpack(res):
+    """A Python-newton result with extra = (Jf, aux) in the form of newton_hbm's."""
+    if res.extra is not None:
+        res.J, res.extra = res.extra
+    return res
+
 
 def _tangent(Jfull_scaled, t_prev):
-    """Unit null vector of the scaled (m x m+1) Jacobian, oriented along t_prev."""
+    """Unit null vector t of the scaled (m x m+1) Jacobian J, oriented along t_prev, and the
+    orientation sign det [J; t^T] of the branch there.
+
+    With u the solution of [J; t_prev^T] u = e_{m+1} and t = +-u / |u|, the determinant
+    lemma gives det [J; t^T] = det [J; t_prev^T] (t . u): one LU factorisation gives both.
+    The sign is constant along a regularly traced branch, folds included; it flips where
+    a step jumps from one leg of a tight fold onto the other without going round it, and
+    at a simple branch point.
+    """
     m = Jfull_scaled.shape[0]
     A = np.vstack([Jfull_scaled, t_prev[None, :]])
+    lu, piv = scipy.linalg.lu_factor(A, check_finite=False)
     rhs = np.zeros(m + 1)
     rhs[-1] = 1.0
-    t = np.linalg.solve(A, rhs)
-    t /= np.linalg.norm(t)
+    u = scipy.linalg.lu_solve((lu, piv), rhs, check_finite=False)
+    t = u / np.linalg.norm(u)
     if t @ t_prev < 0:
         t = -t
-    return t
+    parity = np.count_nonzero(piv != np.arange(m + 1)) % 2
+    orient = (-1.0) ** parity * np.prod(np.sign(np.diag(lu))) * np.sign(t @ u)
+    return t, orient
 
 
 def solve_and_continue(sys, w_start, w_end, nmax, eta=1, nt=None, X0=None, stability=True,
@@ -311,7 +359,7 @@ def _choose_basis(basis, X0, n, symmetry):
     return basis, requested, X0
 
 
-def _trace(prob, br, X0, p_start, p_end, stability, ds=0.05, ds_min=1e-5, ds_max=0.5,
+def _trace(prob, br, X0, p_start, p_end, stability, ds=0.05, ds_min=1e-6, ds_max=0.5,
            lam_scale=0.01, max_points=3000, tol=1e-6, max_iter=20, target_iter=4,
            max_angle=0.35, progress=None, hill_workers=2):
     """The predictor-corrector loop of the module docstring, from (X0, p_start).
@@ -349,11 +397,7 @@ def _trace_loop(prob, br, X0, p_start, p_end, stability, ds, ds_min, ds_max, lam
     # residual scale: row norms of the scaled Jacobian at the start, fixed along the branch
     s_r = np.max(np.abs(Jf[:, :m] * s[None, :m]), axis=1) + 1e-300
 
-    def fixed(yv):
-        R, Jf, aux = prob.eval(np.concatenate([yv, [p_start]]))
-        return R, Jf[:, :m], aux
-
-    res = newton(fixed, y[:m], s[:m], s_r, tol_r=tol, tol_x=tol, max_iter=4 * max_iter)
+    res = prob.solve_fixed(y[:m], p_start, s[:m], s_r, tol, 4 * max_iter)
     if not res.converged:
         br.stop_reason = (f"no HBM solution at the start {name}={p_start}: {res.reason} "
                           f"(scaled residual {res.residual:.2e})")
@@ -361,10 +405,11 @@ def _trace_loop(prob, br, X0, p_start, p_end, stability, ds, ds_min, ds_max, lam
         br.extra.pop("_pool", None)
         return br
     y = np.concatenate([res.y, [p_start]])
-    R, Jf, aux = prob.eval(y)
+    Jf, aux = res.J, res.extra
     t_prev = np.zeros(m + 1)
     t_prev[-1] = direction
-    tan = _tangent((Jf / s_r[:, None]) * s[None, :], t_prev)
+    tan, orient = _tangent((Jf / s_r[:, None]) * s[None, :], t_prev)
+    orient = [orient]
     _record(br, prob, y, tan, res.iterations, aux, Jf, stability)
 
     s_r_aug = np.concatenate([s_r, [1.0]])
@@ -375,33 +420,28 @@ def _trace_loop(prob, br, X0, p_start, p_end, stability, ds, ds_min, ds_max, lam
         yp = y + ds * zt * s
         if (yp[-1] - p_end) * direction > 0 and zt[-1] * direction > 0:
             # land exactly on p_end
-            def fun(yv):
-                R, Jf, aux = prob.eval(np.concatenate([yv, [p_end]]))
-                return R, Jf[:, :m], aux
-            res = newton(fun, y[:m] + (yp[:m] - y[:m]) * (p_end - lam) / (yp[-1] - lam),
-                         s[:m], s_r, tol_r=tol, tol_x=tol, max_iter=max_iter)
+            res = prob.solve_fixed(y[:m] + (yp[:m] - y[:m]) * (p_end - lam) / (yp[-1] - lam),
+                                   p_end, s[:m], s_r, tol, max_iter)
             ynew = np.concatenate([res.y, [p_end]]) if res.converged else None
         else:
-            def fun(yv):
-                R, Jf, aux = prob.eval(yv)
-                g = zt @ ((yv - yp) / s)
-                return np.concatenate([R, [g]]), np.vstack([Jf, (zt / s)[None, :]]), aux
-            res = newton(fun, yp, s, s_r_aug, tol_r=tol, tol_x=tol, max_iter=max_iter)
+            res = prob.solve_arc(yp, zt, s, s_r_aug, tol, max_iter)
             ynew = res.y if res.converged else None
         if ynew is None:
             return None, None, res
-        if res.J is not None and res.J.shape[1] == m + 1:
-            Jf, aux = res.J[:m], res.extra          # Newton's last evaluation is at ynew
-        else:
-            R, Jf, aux = prob.eval(ynew)
-        tnew = _tangent((Jf / s_r[:, None]) * s[None, :], zt)
+        Jf, aux = res.J, res.extra          # Newton's last evaluation is at ynew
+        tnew, o = _tangent((Jf / s_r[:, None]) * s[None, :], zt)
         if tnew @ ((ynew - y) / s) < 0:
             # a hairpin: keep moving away from the last point, not back along the branch
-            tnew = -tnew
+            tnew, o = -tnew, -o
         if np.arccos(np.clip(tnew @ zt, -1, 1)) > max_angle and (
                 ds > 2 * ds_min or _on_traced(br, s, ynew / s, y / s)):
             # a sharp turn is accepted only at the smallest step and off the traced path
             return None, None, res
+        if o != orient[0] and ds > 2 * ds_min:
+            # the orientation flipped: the step jumped across a tight fold onto its other
+            # leg (or crossed a branch point); retry shorter, accepted only at the smallest
+            return None, None, res
+        orient[0] = o
         return ynew, tnew, (res, Jf, aux)
 
     while len(br) < max_points:
@@ -425,7 +465,10 @@ def _trace_loop(prob, br, X0, p_start, p_end, stability, ds, ds_min, ds_max, lam
             br.stop_reason = (f"step size below ds_min={ds_min} at {name}={y[-1]:.5f} "
                               f"(last corrector: {last_reason}; corner rescue found nothing)")
             break
-        res, Jf, aux = out
+        if corner:
+            res, Jf, aux, orient[0] = out     # a corner starts the orientation afresh
+        else:
+            res, Jf, aux = out
         y, tan = ynew, tnew
         _record(br, prob, y, tan, res.iterations, aux, Jf, stability)
         if corner:
@@ -475,31 +518,47 @@ def _corner(prob, y, br, tan, s, s_r, tol, max_iter):
             for xr in refs:
                 for k in (1.0, 3.0):
                     lam_new = lam + sgn * dl
-
-                    def fun(xv):
-                        R, Jf, aux = prob.eval(np.concatenate([xv, [lam_new]]))
-                        return R, Jf[:, :m], aux
-                    res = newton(fun, x + k * (x - xr), s[:m], s_r, tol_r=tol, tol_x=tol,
-                                 max_iter=max_iter)
+                    res = prob.solve_fixed(x + k * (x - xr), lam_new, s[:m], s_r, tol, max_iter)
                     if not res.converged:
                         continue
                     ynew = np.concatenate([res.y, [lam_new]])
                     if near_old(ynew / s):
                         continue
-                    R, Jf, aux = prob.eval(ynew)
+                    Jf, aux = res.J, res.extra
                     step = (ynew - y) / s
-                    t = _tangent((Jf / s_r[:, None]) * s[None, :], step / np.linalg.norm(step))
-                    return ynew, t, (res, Jf, aux)
+                    t, o = _tangent((Jf / s_r[:, None]) * s[None, :], step / np.linalg.norm(step))
+                    return ynew, t, (res, Jf, aux, o)
     return None, None, None
 
 
 def _scaled_points(br, s):
     """The branch points as scaled vectors [X, p] / s (n_points x m+1), grown incrementally
     during a trace (kept in br.extra["_z"], dropped when the trace ends)."""
-    rows = br.extra.setdefault("_z", [])
-    for X, lam in zip(br.X[len(rows):], br.lam[len(rows):]):
-        rows.append(np.concatenate([X.reshape(-1), [lam]]) / s)
-    return np.array(rows)
+    buf, k = br.extra.get("_z", (np.empty((64, s.size)), 0))
+    if len(br) > buf.shape[0]:
+        buf = np.concatenate([buf, np.empty((max(len(br), 2 * buf.shape[0]) - buf.shape[0],
+                                             s.size))])
+    for i in range(k, len(br)):
+        buf[i, :-1] = br.X[i].reshape(-1)
+        buf[i, -1] = br.lam[i]
+        buf[i] /= s
+    br.extra["_z"] = (buf, len(br))
+    return buf[:len(br)]
+
+
+def _near_segments(Z, z, r):
+    """Indices of the segments Z[i] -> Z[i+1] whose p-range (the last coordinate) comes
+    within r of z's: only these can lie within r of z."""
+    pa, pb = Z[:-1, -1], Z[1:, -1]
+    return np.flatnonzero((np.minimum(pa, pb) - r <= z[-1]) & (np.maximum(pa, pb) + r >= z[-1]))
+
+
+def _distances(Z, idx, z):
+    """Distance of z to the segments Z[i] -> Z[i+1], i in idx, and the segments."""
+    a, ab = Z[idx], Z[idx + 1] - Z[idx]
+    t = np.clip(np.einsum("ij,ij->i", z - a, ab)
+                / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
+    return np.linalg.norm(z - a - t[:, None] * ab, axis=1), ab
 
 
 def _on_traced(br, s, zc, z):
@@ -507,12 +566,9 @@ def _on_traced(br, s, zc, z):
     old = _scaled_points(br, s)
     if len(old) < 2:
         return False
-    a, b = old[:-1], old[1:]
-    ab = b - a
-    t = np.clip(np.einsum("ij,ij->i", zc - a, ab)
-                / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
-    d = np.linalg.norm(zc - a - t[:, None] * ab, axis=1)
-    return bool(np.any(d < 0.5 * np.linalg.norm(zc - z)))
+    r = 0.5 * np.linalg.norm(zc - z)
+    idx = _near_segments(old, zc, r)
+    return bool(idx.size) and bool(np.any(_distances(old, idx, zc)[0] < r))
 
 
 def _returns_onto_itself(br, s, skip=10):
@@ -525,12 +581,12 @@ def _returns_onto_itself(br, s, skip=10):
         return False
     Z = _scaled_points(br, s)
     z, step = Z[-1], np.linalg.norm(Z[-1] - Z[-2])
-    a, b = Z[:-skip - 1], Z[1:-skip]
-    ab = b - a
-    L = np.linalg.norm(ab, axis=1)
-    t = np.clip(np.einsum("ij,ij->i", z - a, ab) / np.maximum(L ** 2, 1e-300), 0, 1)
-    d = np.linalg.norm(z - a - t[:, None] * ab, axis=1)
-    cos = (ab @ br.tangent[-1]) / np.maximum(L, 1e-300)
+    old = Z[:-skip]
+    idx = _near_segments(old, z, 0.1 * step)
+    if not idx.size:
+        return False
+    d, ab = _distances(old, idx, z)
+    cos = (ab @ br.tangent[-1]) / np.maximum(np.linalg.norm(ab, axis=1), 1e-300)
     return bool(np.any((d < 0.1 * step) & (cos > 0.99)))
 
 

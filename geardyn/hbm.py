@@ -90,8 +90,6 @@ class HarmonicBasis:
         self.D = D
         self.D2 = D @ D
         self.ED = self.E @ D
-        self.E_prev = np.roll(self.E, 1, axis=0)     # row j: E at sample j - 1
-        self.E_next = np.roll(self.E, -1, axis=0)
         self.harmonic_of_row = np.concatenate([[0], np.repeat(k, 2)])
 
     def synthesis(self, tau):
@@ -123,59 +121,100 @@ def residual(sys, basis: HarmonicBasis, X, w, Fhat=None, jacobian=True):
     """R(X, w), dR/dX and dR/dw of the module equation; X of shape (H, n), w in rad/s.
 
     Returns ``(R, J, Jw, aux)`` with R (H*n,), J (H*n, H*n), Jw (H*n,), and ``aux`` the
-    per-element derivative samples (dfu, dfv) reused by Hill's method.
+    per-element derivative samples (dfu, dfv) reused by Hill's method (J, Jw are None
+    without ``jacobian``). The work is one numba kernel, :func:`_aft`.
     """
     b = basis
     n, H = sys.n, b.H
-    X = np.asarray(X, dtype=float).reshape(H, n)
-    Wb = w / b.eta
+    X = np.ascontiguousarray(X, dtype=float).reshape(H, n)
     if Fhat is None:
         Fhat = b.forcing(sys)
-    u = sys.W @ (b.E @ X).T            # element arguments at the samples (n_el, nt)
-    v = Wb * (sys.W @ (b.ED @ X).T)    # and their rates
-    f, fu, fv = np.empty_like(u), np.empty_like(u), np.empty_like(u)
-    forces.element_forces(sys.kinds, sys.offsets, sys.pars, u, v, f, fu, fv)
-    gear = sys.kinds == forces.KIND_GEAR
-    cell = b.quadrature == "cell" and bool(np.any(gear))
-    if cell:
-        f_prev, f_next = np.zeros_like(u), np.zeros_like(u)
-        _cell_means(sys.kinds, sys.offsets, sys.pars, u, f, fu, f_prev, f_next)
-    DX = b.D @ X
-    R = (Wb * Wb) * (b.D @ DX @ sys.M) + Wb * (DX @ sys.C) + X @ sys.K
-    R += b.P @ (f.T @ sys.W) - Fhat
+    L2, L1, L0 = _linear_blocks(sys, b)
+    cell = b.quadrature == "cell"
+    R, J, Jw, fu, fv = _aft(X, w / b.eta, b.E, b.ED, b.P, b.D, sys.W, sys.kinds, sys.offsets,
+                            sys.pars, sys.M, sys.C, sys.K, Fhat, L2, L1, L0, cell, jacobian)
     if not jacobian:
-        return R.reshape(-1), None, None, (fu, fv)
-    L2, L1, L0, WW = _linear_blocks(sys, b)
-    # nonlinear part: G_e = P diag(fu_e) E + W P diag(fv_e) E D (+ the cell means' bands)
-    # as G_e = P Q_e, Q_e = diag(fu_e) E + W diag(fv_e) E D + ..., one product per element
-    Q = fu[:, :, None] * b.E[None, :, :]
-    has_v = np.any(fv != 0.0, axis=1)
-    if np.any(has_v):
-        Q[has_v] += Wb * (fv[has_v, :, None] * b.ED[None, :, :])
+        return R, None, None, (fu, fv)
+    return R, J, Jw / b.eta, (fu, fv)
+
+
+@njit(cache=True)
+def _aft(X, Wb, E, ED, P, D, W, kinds, offsets, pars, M, C, K, Fhat, L2, L1, L0, cell,
+         jacobian):
+    """The module equation's R, dR/dX and dR/dW (W = w / eta) with the AFT forces.
+
+    Nonlinear part of the Jacobian: G_e = P Q_e, Q_e = diag(fu_e) E + W diag(fv_e) E D
+    (+ the cell means' neighbour bands diag(dF/drho_{j-+1}) E_{-+1} of gear elements),
+    entering as G_e (x) w_e w_e^T: J[h n + j, k n + i] += G_e[h, k] w_e[j] w_e[i].
+    """
+    nt, H = E.shape
+    n = X.shape[1]
+    ne = W.shape[0]
+    m = H * n
+    u = np.ascontiguousarray((E @ X @ W.T).T)          # element arguments (n_el, nt)
+    dv = np.ascontiguousarray((ED @ X @ W.T).T)        # rates / W
+    v = Wb * dv
+    f, fu, fv = np.empty_like(u), np.empty_like(u), np.empty_like(u)
+    forces.element_forces(kinds, offsets, pars, u, v, f, fu, fv)
+    f_prev, f_next = np.zeros_like(u), np.zeros_like(u)
     if cell:
-        Q[gear] += (f_prev[gear, :, None] * b.E_prev[None, :, :]
-                    + f_next[gear, :, None] * b.E_next[None, :, :])
-    J = element_blocks(b.P @ Q, WW, n) + (Wb * Wb) * L2 + Wb * L1 + L0
-    # dR/dw = (1/eta) dR/dW
-    dR = 2 * Wb * (b.D @ DX @ sys.M) + DX @ sys.C
-    if np.any(has_v):
-        dv = sys.W @ (b.ED @ X).T          # d v / dW  (n_el, nt)
-        dR += b.P @ ((fv * dv).T @ sys.W)
-    Jw = dR.reshape(-1) / b.eta
-    return R.reshape(-1), J, Jw, (fu, fv)
-
-
-def element_blocks(G, WW, n):
-    """sum_e G_e (x) w_e w_e^T in the flattened harmonic-major layout (h n + j, k n + i):
-    G (n_el, H, H) harmonic blocks, WW (n_el, n*n) the flattened w_e w_e^T."""
-    ne, H = G.shape[0], G.shape[1]
-    B = (G.reshape(ne, H * H).T @ WW).reshape(H, H, n, n).transpose(0, 2, 1, 3)
-    return B.reshape(H * n, H * n)
+        _cell_means(kinds, offsets, pars, u, f, fu, f_prev, f_next)
+    DX = D @ X
+    DDX = D @ DX
+    Rm = (Wb * Wb) * (DDX @ M) + Wb * (DX @ C) + X @ K + P @ (np.ascontiguousarray(f.T) @ W) - Fhat
+    R = Rm.reshape(m)
+    if not jacobian:
+        return R, np.zeros((0, 0)), np.zeros(0), fu, fv
+    J = np.empty((m, m))
+    for a in range(m):
+        for c in range(m):
+            J[a, c] = (Wb * Wb) * L2[a, c] + Wb * L1[a, c] + L0[a, c]
+    dR = 2.0 * Wb * (DDX @ M) + DX @ C
+    Q = np.empty((nt, H))
+    for e in range(ne):
+        has_v = False
+        for j in range(nt):
+            if fv[e, j] != 0.0:
+                has_v = True
+                break
+        band = cell and kinds[e] == forces.KIND_GEAR
+        for j in range(nt):
+            jp = j - 1 if j > 0 else nt - 1
+            jn = j + 1 if j < nt - 1 else 0
+            for k in range(H):
+                q = fu[e, j] * E[j, k]
+                if has_v:
+                    q += Wb * fv[e, j] * ED[j, k]
+                if band:
+                    q += f_prev[e, j] * E[jp, k] + f_next[e, j] * E[jn, k]
+                Q[j, k] = q
+        G = P @ Q
+        for h in range(H):
+            for k in range(H):
+                g = G[h, k]
+                if g == 0.0:
+                    continue
+                for j in range(n):
+                    wj = g * W[e, j]
+                    if wj == 0.0:
+                        continue
+                    for i in range(n):
+                        J[h * n + j, k * n + i] += wj * W[e, i]
+        if has_v:
+            # d/dW of P f(u, W dv): P diag(fv) dv, through w_e
+            s = np.empty(nt)
+            for j in range(nt):
+                s[j] = fv[e, j] * dv[e, j]
+            ps = P @ s
+            for h in range(H):
+                for i in range(n):
+                    dR[h, i] += ps[h] * W[e, i]
+    Jw = dR.reshape(m).copy()
+    return R, J, Jw, fu, fv
 
 
 def _linear_blocks(sys, basis):
-    """D^2 (x) M, D (x) C, I (x) K (flattened like J) and w_e w_e^T (n_el, n*n), cached
-    on the basis per system."""
+    """D^2 (x) M, D (x) C, I (x) K (flattened like J), cached on the basis per system."""
     cache = basis.__dict__.setdefault("_linear_cache", {})
     hit = cache.get(id(sys))
     if hit is not None and hit[0] is sys:
@@ -184,8 +223,7 @@ def _linear_blocks(sys, basis):
 
     def block(A, B):       # [h n + j, k n + i] = A[h, k] B[i, j]
         return np.einsum("hk,ij->hjki", A, B).reshape(H * n, H * n)
-    WW = (sys.W[:, :, None] * sys.W[:, None, :]).reshape(sys.W.shape[0], n * n)
-    out = (block(basis.D2, sys.M), block(basis.D, sys.C), block(np.eye(H), sys.K), WW)
+    out = (block(basis.D2, sys.M), block(basis.D, sys.C), block(np.eye(H), sys.K))
     if len(cache) > 8:
         cache.clear()
     cache[id(sys)] = (sys, out)

@@ -35,61 +35,38 @@ negative to |sin(Im lambda T_b)| <= TOL_PD. (Too large a TOL_PD only merges a co
 pair lying within TOL_PD of the negative real axis, which changes its multipliers by at
 most 2 TOL_PD |mu| and never their modulus.)
 
+The companion eigenproblem (LAPACK dgeev, called from numba) and the centroids are one
+compiled kernel that releases the GIL, so the continuation runs it in worker threads.
+
 Floquet multipliers are mu = exp(lambda T_b), T_b = 2 pi eta / w; the solution is stable
 when every selected exponent has Re lambda < tol_re * W.
 """
 from __future__ import annotations
 
+import llvmlite.binding as llvm
 import numpy as np
-
-from . import hbm
+from numba import njit, types
+from numba.extending import get_cython_function_address
 
 TOL_RE = 1e-6
 TOL_PD = 1e-2   # a conjugate pair with |sin(Im lambda T_b)| <= TOL_PD, Re mu < 0, is one exponent
 
 
-def hill_matrices(sys, basis, w, J, fv):
-    """Delta_0, Delta_1, Delta_2 (flattened like the HBM Jacobian)."""
-    b = basis
-    n, H = sys.n, b.H
-    Wb = w / b.eta
-    D1 = np.einsum("hk,ij->hjki", 2 * Wb * b.D, sys.M) + np.einsum("hk,ij->hjki", np.eye(H), sys.C)
-    D1 = D1.reshape(H * n, H * n)
-    has_v = np.any(fv != 0.0, axis=1)
-    if np.any(has_v):
-        Gv = b.P @ (fv[has_v, :, None] * b.E[None, :, :])
-        WW = (sys.W[has_v, :, None] * sys.W[has_v, None, :]).reshape(-1, n * n)
-        D1 += hbm.element_blocks(Gv, WW, n)
-    D2 = np.einsum("hk,ij->hjki", np.eye(H), sys.M)
-    return J, D1, D2.reshape(H * n, H * n)
-
-
 def floquet_exponents(sys, basis, w, J, fv, return_all=False):
     """The 2 n Floquet exponents selected by the eigenvector-centroid rule (sorted by Re, desc).
 
-    With ``return_all`` also the full Hill spectrum and the centroids.
+    ``J`` is the HBM Jacobian dR/dX at the solution, ``fv`` its force-rate samples. With
+    ``return_all`` also the full Hill spectrum and the centroids. The eigenproblem and the
+    centroids are one numba kernel (:func:`_spectrum`) that releases the GIL.
     """
-    n, H = sys.n, basis.H
-    m = n * H
-    Minv = np.linalg.inv(sys.M)
-    D0, D1, _ = hill_matrices(sys, basis, w, J, fv)
-    # Delta_2^{-1} = I (x) M^{-1}: apply block-wise
-    BinvD0 = np.einsum("ij,hjk->hik", Minv, D0.reshape(H, n, m)).reshape(m, m)
-    BinvD1 = np.einsum("ij,hjk->hik", Minv, D1.reshape(H, n, m)).reshape(m, m)
-    A = np.zeros((2 * m, 2 * m))
-    A[:m, m:] = np.eye(m)
-    A[m:, :m] = -BinvD0
-    A[m:, m:] = -BinvD1
-    lam, V = np.linalg.eig(A)      # LAPACK dgeev; numpy releases the GIL (threads overlap)
-    Y = V[:m, :].reshape(H, n, -1)
-    N = basis.nmax
-    # complex-exponential coefficients c_{+k} = (a_k - i b_k)/2, c_{-k} = (a_k + i b_k)/2
-    e0 = (np.abs(Y[0]) ** 2).sum(axis=0)
-    ep = (np.abs(Y[1::2] - 1j * Y[2::2]) ** 2).sum(axis=1) / 4     # (N, 2m)
-    em = (np.abs(Y[1::2] + 1j * Y[2::2]) ** 2).sum(axis=1) / 4
-    k = np.arange(1, N + 1, dtype=float)[:, None]
-    total = e0 + ep.sum(axis=0) + em.sum(axis=0)
-    centroid = np.abs((k * (ep - em)).sum(axis=0)) / np.maximum(total, 1e-300)
+    n = sys.n
+    L1 = _rate_blocks(sys, basis)
+    lam, centroid, info = _spectrum(np.ascontiguousarray(J, dtype=float),
+                                    np.ascontiguousarray(fv, dtype=float), w / basis.eta,
+                                    L1[0], L1[1], np.linalg.inv(sys.M), sys.W, basis.E,
+                                    basis.P, basis.nmax)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"Hill eigenproblem: LAPACK dgeev info = {info}")
     # exact ties (a heavily truncated basis clips a copy's spectrum back onto k = 0) go
     # to the representative nearest the real axis
     score = centroid + 1e-6 * np.abs(lam.imag) / (w / basis.eta)
@@ -99,6 +76,114 @@ def floquet_exponents(sys, basis, w, J, fv, return_all=False):
     if return_all:
         return sel, lam, centroid
     return sel
+
+
+def _rate_blocks(sys, basis):
+    """D (x) M and I (x) C of Delta_1, flattened like the HBM Jacobian, cached on the basis."""
+    cache = basis.__dict__.setdefault("_rate_cache", {})
+    hit = cache.get(id(sys))
+    if hit is not None and hit[0] is sys:
+        return hit[1]
+    H, n = basis.H, sys.n
+
+    def block(A, B):       # [h n + j, k n + i] = A[h, k] B[i, j]
+        return np.einsum("hk,ij->hjki", A, B).reshape(H * n, H * n)
+    out = (block(basis.D, sys.M), block(np.eye(H), sys.C))
+    if len(cache) > 8:
+        cache.clear()
+    cache[id(sys)] = (sys, out)
+    return out
+
+
+llvm.add_symbol("geardyn_dgeev", get_cython_function_address("scipy.linalg.cython_lapack", "dgeev"))
+_dgeev = types.ExternalFunction("geardyn_dgeev", types.void(*([types.voidptr] * 14)))
+
+
+@njit(cache=True, nogil=True)
+def _spectrum(J, fv, Wb, DM, IC, Minv, W, E, P, nmax):
+    """Hill spectrum lam (2 m) of the module's quadratic eigenproblem by LAPACK dgeev on
+    its companion matrix [[0, I], [-Delta_2^-1 Delta_0, -Delta_2^-1 Delta_1]], and the
+    |centroid| of each eigenvector's exponential spectrum; returns (lam, centroid, info)."""
+    m = J.shape[0]
+    n = Minv.shape[0]
+    H = m // n
+    nt = E.shape[0]
+    D1 = 2.0 * Wb * DM + IC
+    for e in range(W.shape[0]):
+        nz = False
+        for j in range(nt):
+            if fv[e, j] != 0.0:
+                nz = True
+                break
+        if not nz:
+            continue
+        Q = np.empty((nt, H))
+        for j in range(nt):
+            for k in range(H):
+                Q[j, k] = fv[e, j] * E[j, k]
+        G = P @ Q
+        for h in range(H):
+            for k in range(H):
+                for a in range(n):
+                    for b in range(n):
+                        D1[h * n + a, k * n + b] += G[h, k] * W[e, a] * W[e, b]
+    # the companion matrix, stored transposed (C order) = itself in Fortran order
+    N2 = 2 * m
+    At = np.zeros((N2, N2))
+    for r in range(m):
+        At[m + r, r] = 1.0
+    for h in range(H):
+        for i in range(n):
+            r = m + h * n + i
+            for c in range(m):
+                s0 = 0.0
+                s1 = 0.0
+                for j in range(n):
+                    s0 += Minv[i, j] * J[h * n + j, c]
+                    s1 += Minv[i, j] * D1[h * n + j, c]
+                At[c, r] = -s0
+                At[m + c, r] = -s1
+    jobvl = np.array([78], np.uint8)      # 'N'
+    jobvr = np.array([86], np.uint8)      # 'V'
+    nn = np.array([N2], np.int32)
+    one = np.array([1], np.int32)
+    wr, wi = np.empty(N2), np.empty(N2)
+    vl, vr = np.empty(1), np.empty((N2, N2))
+    lw = np.array([-1], np.int32)
+    info = np.zeros(1, np.int32)
+    wq = np.empty(1)
+    _dgeev(jobvl.ctypes, jobvr.ctypes, nn.ctypes, At.ctypes, nn.ctypes, wr.ctypes, wi.ctypes,
+           vl.ctypes, one.ctypes, vr.ctypes, nn.ctypes, wq.ctypes, lw.ctypes, info.ctypes)
+    work = np.empty(max(int(wq[0]), 4 * N2))
+    lw[0] = work.size
+    _dgeev(jobvl.ctypes, jobvr.ctypes, nn.ctypes, At.ctypes, nn.ctypes, wr.ctypes, wi.ctypes,
+           vl.ctypes, one.ctypes, vr.ctypes, nn.ctypes, work.ctypes, lw.ctypes, info.ctypes)
+    lam = wr + 1j * wi
+    centroid = np.zeros(N2)
+    # vr[j] is column j of LAPACK's VR; a complex pair (wi[j] > 0) is vr[j] +- i vr[j + 1]
+    j = 0
+    while j < N2:
+        pair = wi[j] > 0.0 and j + 1 < N2
+        tot = 0.0
+        mom = 0.0
+        for i in range(n):
+            y0 = vr[j, i] + 1j * (vr[j + 1, i] if pair else 0.0)
+            tot += abs(y0) ** 2
+        for k in range(1, nmax + 1):
+            for i in range(n):
+                a = vr[j, (2 * k - 1) * n + i] + 1j * (vr[j + 1, (2 * k - 1) * n + i] if pair else 0.0)
+                b = vr[j, 2 * k * n + i] + 1j * (vr[j + 1, 2 * k * n + i] if pair else 0.0)
+                ep = abs(a - 1j * b) ** 2 / 4.0
+                em = abs(a + 1j * b) ** 2 / 4.0
+                tot += ep + em
+                mom += k * (ep - em)
+        centroid[j] = abs(mom) / max(tot, 1e-300)
+        if pair:
+            centroid[j + 1] = centroid[j]      # the conjugate vector: mirrored spectrum
+            j += 2
+        else:
+            j += 1
+    return lam, centroid, info[0]
 
 
 def _pick(lam, order, count, T):

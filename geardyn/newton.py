@@ -9,6 +9,12 @@ Convergence test (stated): ||r||_inf <= tol_r and ||d||_inf <= tol_x for the las
 step, or ||r||_inf <= 1e-3 tol_r. Anything else after ``max_iter`` steps, a singular
 Jacobian, a non-finite residual or a failed line search is reported as not converged with
 its reason; the caller must not use such a point as a solution.
+
+:func:`newton_hbm` is the same algorithm (steps, line search, test, reasons) compiled with
+numba for the HBM equations of a frequency continuation, R of :mod:`geardyn.hbm` with or
+without the pseudo-arclength row; the whole solve is one call that releases the GIL (Hill
+eigenproblems run in threads beside it). :func:`newton` serves every other problem
+(continuation in a model parameter, static equilibria, bifurcation points).
 """
 from __future__ import annotations
 
@@ -16,6 +22,9 @@ import dataclasses
 
 import numpy as np
 import scipy.linalg
+from numba import njit
+
+from . import hbm
 
 
 @dataclasses.dataclass
@@ -71,3 +80,110 @@ def newton(fun, y0, s_x, s_r, tol_r=1e-8, tol_x=1e-8, max_iter=25, max_halvings=
             return NewtonResult(y, True, it, rn, alpha * step, "residual and step", J, extra)
     return NewtonResult(y, False, max_iter, rn, step, f"no convergence in {max_iter} iterations",
                         J, extra)
+
+
+# --- the same Newton, compiled, on the HBM residual of a frequency continuation -----------
+
+REASONS = ("residual", "residual and step", "non-finite residual at start", "singular Jacobian",
+           "line search failed", "no convergence")
+
+
+@njit(cache=True)
+def _hbm_eval(y, mode, p, zt, yp, s_x, omega_ref, eta, E, ED, P, D, W, kinds, offsets, pars,
+              M, C, K, Fhat, L2, L1, L0, cell):
+    """The corrector's equations at y and their Jacobian (see :func:`newton_hbm`), with
+    [dR/dX | dR/dp] (m x m+1) and the force-rate samples fv."""
+    H, n = Fhat.shape
+    m = H * n
+    if mode == 1:
+        p = y[m]
+    X = np.ascontiguousarray(y[:m]).reshape(H, n)
+    R, J, Jw, fu, fv = hbm._aft(X, p * omega_ref / eta, E, ED, P, D, W, kinds, offsets, pars,
+                                M, C, K, Fhat, L2, L1, L0, cell, True)
+    Jf = np.empty((m, m + 1))
+    Jf[:, :m] = J
+    Jf[:, m] = Jw * (omega_ref / eta)
+    if mode == 0:
+        return R, J, Jf, fu, fv
+    Ra = np.empty(m + 1)
+    Ra[:m] = R
+    Ra[m] = np.sum(zt * (y - yp) / s_x)
+    Ja = np.empty((m + 1, m + 1))
+    Ja[:m] = Jf
+    Ja[m] = zt / s_x
+    return Ra, Ja, Jf, fu, fv
+
+
+@njit(cache=True, nogil=True)
+def _newton_hbm(y0, s_x, s_r, tol_r, tol_x, max_iter, max_halvings, mode, p, zt, yp,
+                omega_ref, eta, E, ED, P, D, W, kinds, offsets, pars, M, C, K, Fhat, L2, L1, L0,
+                cell):
+    args = (omega_ref, eta, E, ED, P, D, W, kinds, offsets, pars, M, C, K, Fhat, L2, L1, L0, cell)
+    y = y0.copy()
+    R, J, Jf, fu, fv = _hbm_eval(y, mode, p, zt, yp, s_x, *args)
+    r = R / s_r
+    if not np.all(np.isfinite(r)):
+        return y, False, 0, np.inf, np.inf, 2, Jf, fu, fv
+    rn = np.max(np.abs(r))
+    step = np.inf
+    for it in range(1, max_iter + 1):
+        if rn <= 1e-3 * tol_r:
+            return y, True, it - 1, rn, (0.0 if it == 1 else step), 0, Jf, fu, fv
+        Js = (J / s_r.reshape(-1, 1)) * s_x.reshape(1, -1)
+        try:
+            d = -np.linalg.solve(Js, r)
+        except Exception:  # noqa: BLE001 (numba: singular or non-finite matrix)
+            return y, False, it, rn, np.inf, 3, Jf, fu, fv
+        if not np.all(np.isfinite(d)):
+            return y, False, it, rn, np.inf, 3, Jf, fu, fv
+        step = np.max(np.abs(d))
+        alpha = 1.0
+        n2 = np.dot(r, r)
+        accepted = False
+        for _ in range(max_halvings + 1):
+            y_new = y + alpha * d * s_x
+            R_new, J_new, Jf_new, fu_new, fv_new = _hbm_eval(y_new, mode, p, zt, yp, s_x, *args)
+            r_new = R_new / s_r
+            finite = np.all(np.isfinite(r_new))
+            if finite and np.dot(r_new, r_new) <= (1 - 1e-4 * alpha) * n2:
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted and not (finite and np.dot(r_new, r_new) < n2):
+            return y, False, it, rn, step, 4, Jf, fu, fv
+        y, R, J, Jf, fu, fv, r = y_new, R_new, J_new, Jf_new, fu_new, fv_new, r_new
+        rn = np.max(np.abs(r))
+        if rn <= tol_r and alpha * step <= tol_x:
+            return y, True, it, rn, alpha * step, 1, Jf, fu, fv
+    return y, False, max_iter, rn, step, 5, Jf, fu, fv
+
+
+def newton_hbm(sys, basis, Fhat, y0, s_x, s_r, p=None, zt=None, yp=None, tol_r=1e-8,
+               tol_x=1e-8, max_iter=25, max_halvings=8):
+    """:func:`newton` compiled for the HBM equations of a frequency continuation.
+
+    Unknowns y = X (harmonics, flattened) at the fixed w_bar ``p``, or y = [X, w_bar] with
+    the pseudo-arclength condition zt . (y - yp) / s_x = 0 appended (``zt``, ``yp`` given,
+    ``p`` None); R is :func:`geardyn.hbm.residual`. Same steps, line search, convergence
+    test and reasons as :func:`newton`. The result's ``J`` is [dR/dX | dR/dw_bar]
+    (m x m+1) at y and ``extra`` the force derivative samples (fu, fv).
+    """
+    H, n = basis.H, sys.n
+    m = H * n
+    L2, L1, L0 = hbm._linear_blocks(sys, basis)
+    if p is None:
+        mode, pv = 1, 0.0
+        zt = np.ascontiguousarray(zt, dtype=float)
+        yp = np.ascontiguousarray(yp, dtype=float)
+    else:
+        mode, pv = 0, float(p)
+        zt = yp = np.zeros(m)
+    y, ok, it, rn, step, code, Jf, fu, fv = _newton_hbm(
+        np.ascontiguousarray(y0, dtype=float), np.ascontiguousarray(s_x, dtype=float),
+        np.ascontiguousarray(s_r, dtype=float), float(tol_r), float(tol_x), int(max_iter),
+        int(max_halvings), mode, pv, zt, yp, float(sys.omega_ref), float(basis.eta),
+        basis.E, basis.ED, basis.P, basis.D, sys.W, sys.kinds, sys.offsets, sys.pars,
+        sys.M, sys.C, sys.K, np.ascontiguousarray(Fhat, dtype=float), L2, L1, L0,
+        basis.quadrature == "cell")
+    reason = REASONS[code] if code != 5 else f"no convergence in {max_iter} iterations"
+    return NewtonResult(y, bool(ok), int(it), float(rn), float(step), reason, Jf, (fu, fv))

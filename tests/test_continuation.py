@@ -429,3 +429,92 @@ def test_continue_parameter_from_the_edge_of_its_valid_range():
                             stability=False, param_name="c")
     assert br.completed, br.stop_reason
     assert min(br.lam) >= 0.0
+
+
+# ------------------------------------------------------------------ compiled Newton, orientation
+def _driveline_problem(nmax=6, eta=1):
+    from geardyn import continuation as cn
+    sys = geardyn.Driveline(geardyn.paper_parameters(zeta=0.013)).system()
+    basis = hbm.HarmonicBasis(nmax, eta)
+    return cn, sys, basis, cn._Problem(sys, basis), cn._scales(sys, basis, 0.01)
+
+
+def test_newton_kernel_is_the_generic_newton():
+    """newton_hbm (numba) against newton() on hbm.residual: the same iterates, iteration
+    counts and reasons, at fixed w_bar and with the arclength condition."""
+    from geardyn.newton import newton_hbm
+    cn, sys, basis, prob, s = _driveline_problem()
+    m = prob.m
+    lam = 0.9
+    X0 = cn.linear_guess(sys, basis, lam * sys.omega_ref, cn.static_solution(sys)).reshape(-1)
+    s_r = np.max(np.abs(prob.eval(np.r_[X0, lam])[1][:, :m] * s[None, :m]), axis=1)
+
+    def fixed(x):
+        R, Jf, aux = prob.eval(np.r_[x, lam])
+        return R, Jf[:, :m], (Jf, aux)
+    a = newton(fixed, X0, s[:m], s_r, tol_r=1e-9, tol_x=1e-9, max_iter=30)
+    b = newton_hbm(sys, basis, prob.Fhat, X0, s[:m], s_r, p=lam, tol_r=1e-9, tol_x=1e-9,
+                   max_iter=30)
+    assert a.converged and b.converged
+    assert (a.iterations, a.reason) == (b.iterations, b.reason)
+    assert np.max(np.abs((a.y - b.y) / s[:m])) < 1e-9
+    assert np.allclose(b.J, a.extra[0], rtol=1e-10, atol=1e-12 * np.abs(a.extra[0]).max())
+
+    # arclength: from the solution, a step along the tangent
+    y = np.r_[b.y, lam]
+    t, _ = cn._tangent((b.J / s_r[:, None]) * s[None, :], np.r_[np.zeros(m), 1.0])
+    yp = y + 0.05 * t * s
+    s_ra = np.r_[s_r, 1.0]
+
+    def arc(yv):
+        R, Jf, aux = prob.eval(yv)
+        return np.r_[R, t @ ((yv - yp) / s)], np.vstack([Jf, t / s]), (Jf, aux)
+    a = newton(arc, yp, s, s_ra, tol_r=1e-9, tol_x=1e-9, max_iter=30)
+    b = newton_hbm(sys, basis, prob.Fhat, yp, s, s_ra, zt=t, yp=yp, tol_r=1e-9, tol_x=1e-9,
+                   max_iter=30)
+    assert a.converged and b.converged
+    assert (a.iterations, a.reason) == (b.iterations, b.reason)
+    assert np.max(np.abs((a.y - b.y) / s)) < 1e-9
+    assert abs(b.y[-1] - lam) > 1e-4             # it moved along the branch
+
+    # failures are reported, with the generic reasons
+    c = newton_hbm(sys, basis, prob.Fhat, X0, s[:m], s_r, p=lam, max_iter=1)
+    assert not c.converged and c.reason == "no convergence in 1 iterations"
+    bad = X0.copy()
+    bad[3] = np.nan
+    c = newton_hbm(sys, basis, prob.Fhat, bad, s[:m], s_r, p=lam)
+    assert not c.converged and c.reason == "non-finite residual at start"
+
+
+def test_tangent_orientation_is_the_determinant_sign():
+    from geardyn.continuation import _tangent
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        m = int(rng.integers(1, 10))
+        J = rng.standard_normal((m, m + 1))
+        tp = rng.standard_normal(m + 1)
+        t, o = _tangent(J, tp / np.linalg.norm(tp))
+        assert abs(np.linalg.norm(J @ t)) < 1e-10 * np.abs(J).max() and t @ tp > 0
+        assert o == np.linalg.slogdet(np.vstack([J, t]))[0]
+
+
+def test_n24_traces_through_its_tight_folds_with_one_orientation():
+    """N_max = 24 (eta = 2) from 0.80 to 1.00: folds that turn through ~2 rad within 1e-4
+    of arclength. Before the orientation check a step landed on the far leg of such a fold
+    and the tracer went back down the branch (out of the range at 0.799). Now: complete,
+    and det [J_s; t] has one sign at every point (checked here independently)."""
+    cn, sys, _, _, _ = _driveline_problem()
+    br = solve_and_continue(sys, 0.80, 1.00, nmax=24, eta=2, stability=False)
+    assert br.completed, br.stop_reason
+    assert sum(br.fold) >= 20
+    prob = cn._Problem(sys, br.basis)
+    s = cn._scales(sys, br.basis, 0.01)
+    m = prob.m
+    J0 = prob.eval(np.r_[br.X[0].reshape(-1), br.lam[0]])[1]
+    s_r = np.max(np.abs(J0[:, :m] * s[None, :m]), axis=1)
+    signs = set()
+    for i in range(0, len(br)):
+        Jf = prob.eval(np.r_[br.X[i].reshape(-1), br.lam[i]])[1]
+        signs.add(np.linalg.slogdet(np.vstack([(Jf / s_r[:, None]) * s[None, :],
+                                               br.tangent[i]]))[0])
+    assert len(signs) == 1

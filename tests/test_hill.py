@@ -265,3 +265,44 @@ def test_driveline_hill_against_monodromy(driveline, nmax, w_start, d_near, tol_
         assert d_lead < tol_lead and d_crit < tol_lead
         if side == "far":
             assert d4 < tol_far
+
+
+# ------------------------------------------------------------------ the compiled kernel
+def test_spectrum_kernel_against_companion_matrix_built_here(driveline):
+    """hill._spectrum (numba, LAPACK dgeev) against numpy's eig of the companion matrix
+    assembled here from the module equations, on an HBM point of the driveline whose
+    clutch has a rate-dependent law (the Delta_1 nonlinear term is exercised): the same
+    spectrum and, per eigenvalue, the same |centroid|."""
+    basis = hbm.HarmonicBasis(6, 1)
+    br = solve_and_continue(driveline, 0.86, 0.87, nmax=6, eta=1, stability=False)
+    X, w = br.X[-1], br.w[-1]
+    _, J, _, (fu, fv) = hbm.residual(driveline, basis, X, w)
+    assert np.any(fv != 0.0)
+    n, H, m = driveline.n, basis.H, driveline.n * basis.H
+    Wb = w / basis.eta
+
+    def block(A, B):
+        return np.einsum("hk,ij->hjki", A, B).reshape(m, m)
+    D1 = block(2 * Wb * basis.D, driveline.M) + block(np.eye(H), driveline.C)
+    for e in range(driveline.n_el):
+        G = basis.P @ (fv[e][:, None] * basis.E)
+        D1 += block(G, np.outer(driveline.W[e], driveline.W[e]))
+    Minv = np.kron(np.eye(H), np.linalg.inv(driveline.M))
+    A = np.block([[np.zeros((m, m)), np.eye(m)], [-Minv @ J, -Minv @ D1]])
+    lam_ref, V = np.linalg.eig(A)
+    Y = V[:m].reshape(H, n, -1)
+    k = np.arange(1, basis.nmax + 1)[:, None]
+    ep = (np.abs(Y[1::2] - 1j * Y[2::2]) ** 2).sum(axis=1) / 4
+    em = (np.abs(Y[1::2] + 1j * Y[2::2]) ** 2).sum(axis=1) / 4
+    tot = (np.abs(Y[0]) ** 2).sum(axis=0) + ep.sum(axis=0) + em.sum(axis=0)
+    cen_ref = np.abs((k * (ep - em)).sum(axis=0)) / tot
+
+    sel, lam, cen = hill.floquet_exponents(driveline, basis, w, J, fv, return_all=True)
+    scale = np.max(np.abs(lam_ref))
+    # pair every kernel eigenvalue with its nearest reference one
+    j = np.array([np.argmin(np.abs(lam_ref - z)) for z in lam])
+    assert np.max(np.abs(lam - lam_ref[j])) < 1e-9 * scale
+    assert len(set(j.tolist())) == lam.size
+    well = np.abs(lam) < 0.5 * scale       # centroids of the well-conditioned part
+    assert np.max(np.abs(cen[well] - cen_ref[j][well])) < 1e-6
+    assert sel.size == 2 * n
