@@ -15,6 +15,42 @@ import os as _os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     _os.environ.setdefault(_var, "1")
 
+
+
+def _purge_stale_kernel_caches():
+    """Drop numba's on-disk caches of the kernels when any kernel module changed.
+
+    numba keys a cached function on its own source file only: a kernel that calls into
+    another module (newton_hbm -> hbm._aft -> forces.*) keeps its compiled copy of the
+    callee after the callee's file is edited. A hash of the kernel modules is kept beside
+    the caches; when it differs they are all removed (recompiled on first use).
+    """
+    import hashlib
+    from pathlib import Path
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for name in ("forces.py", "hbm.py", "hill.py", "newton.py", "rk.py"):
+        h.update((here / name).read_bytes())
+    cache = here / "__pycache__"
+    stamp = cache / "geardyn-kernels.sha256"
+    try:
+        if stamp.read_text() == h.hexdigest():
+            return
+    except OSError:
+        pass      # no stamp yet
+    try:
+        for f in list(cache.glob("*.nbi")) + list(cache.glob("*.nbc")):
+            f.unlink(missing_ok=True)
+        cache.mkdir(exist_ok=True)
+        tmp = cache / f".geardyn-kernels.{_os.getpid()}.tmp"
+        tmp.write_text(h.hexdigest())
+        _os.replace(tmp, stamp)
+    except OSError:
+        pass      # a read-only install: numba then caches elsewhere or not at all
+
+
+_purge_stale_kernel_caches()
+
 from .parameters import Parameters, paper_parameters, load_tables  # noqa: E402
 from .model import Driveline  # noqa: E402
 from .system import System, make_system  # noqa: E402

@@ -430,6 +430,8 @@ def _trace_loop(prob, br, X0, p_start, p_end, stability, ds, ds_min, ds_max, lam
             return None, None, res
         Jf, aux = res.J, res.extra          # Newton's last evaluation is at ynew
         tnew, o = _tangent((Jf / s_r[:, None]) * s[None, :], zt)
+        if not np.all(np.isfinite(tnew)):
+            return None, None, res          # [J; t] singular: no tangent, retry shorter
         if tnew @ ((ynew - y) / s) < 0:
             # a hairpin: keep moving away from the last point, not back along the branch
             tnew, o = -tnew, -o
@@ -671,6 +673,8 @@ def _flag(br):
         if br.stable[i] == br.stable[i - 1] or br.fold[i] or (i + 1 < nb and br.fold[i + 1]):
             continue
         j = i if not br.stable[i] else i - 1          # the unstable one of the pair
+        if not (np.all(np.isfinite(br.exponents[i])) and np.all(np.isfinite(br.exponents[i - 1]))):
+            continue                                  # Hill failed at one of them
         w = br.w[j]
         mu = hill.multipliers(br.exponents[j], w, br.basis.eta)
         lead = mu[np.argmax(np.abs(mu))]

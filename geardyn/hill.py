@@ -57,16 +57,20 @@ def floquet_exponents(sys, basis, w, J, fv, return_all=False):
 
     ``J`` is the HBM Jacobian dR/dX at the solution, ``fv`` its force-rate samples. With
     ``return_all`` also the full Hill spectrum and the centroids. The eigenproblem and the
-    centroids are one numba kernel (:func:`_spectrum`) that releases the GIL.
+    centroids are one numba kernel (:func:`_spectrum`) that releases the GIL. A point whose
+    Hill problem cannot be solved (non-finite J or fv, LAPACK failure) gets NaN exponents
+    (not stable, and no bifurcation flag next to it) instead of an exception.
     """
     n = sys.n
+    if not (np.all(np.isfinite(J)) and np.all(np.isfinite(fv))):
+        return _failed(n, basis, return_all)
     L1 = _rate_blocks(sys, basis)
     lam, centroid, info = _spectrum(np.ascontiguousarray(J, dtype=float),
                                     np.ascontiguousarray(fv, dtype=float), w / basis.eta,
                                     L1[0], L1[1], np.linalg.inv(sys.M), sys.W, basis.E,
                                     basis.P, basis.nmax)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"Hill eigenproblem: LAPACK dgeev info = {info}")
+    if info != 0 or not np.all(np.isfinite(lam)):
+        return _failed(n, basis, return_all)
     # exact ties (a heavily truncated basis clips a copy's spectrum back onto k = 0) go
     # to the representative nearest the real axis
     score = centroid + 1e-6 * np.abs(lam.imag) / (w / basis.eta)
@@ -75,6 +79,16 @@ def floquet_exponents(sys, basis, w, J, fv, return_all=False):
     sel = sel[np.argsort(-sel.real, kind="stable")]
     if return_all:
         return sel, lam, centroid
+    return sel
+
+
+def _failed(n, basis, return_all):
+    """Exponents of a point whose Hill problem cannot be solved (a non-finite Jacobian or a
+    LAPACK failure): NaN, which :func:`is_stable` reads as not stable."""
+    sel = np.full(2 * n, np.nan + 0j)
+    if return_all:
+        m2 = 2 * n * basis.H
+        return sel, np.full(m2, np.nan + 0j), np.full(m2, np.nan)
     return sel
 
 
@@ -211,4 +225,6 @@ def multipliers(exponents, w, eta):
 
 
 def is_stable(exponents, w, eta, tol_re=TOL_RE):
-    return bool(np.max(np.asarray(exponents).real) < tol_re * w / eta)
+    """Every exponent has Re lambda < tol_re W; False when any is NaN (Hill failed)."""
+    re = np.asarray(exponents).real
+    return bool(np.all(np.isfinite(re)) and np.max(re) < tol_re * w / eta)

@@ -62,15 +62,15 @@ def newton(fun, y0, s_x, s_r, tol_r=1e-8, tol_x=1e-8, max_iter=25, max_halvings=
         if not np.all(np.isfinite(d)):
             return NewtonResult(y, False, it, rn, np.inf, "singular Jacobian", J, extra)
         step = float(np.max(np.abs(d)))
-        alpha = 1.0
+        alpha = 2.0
         n2 = float(np.dot(r, r))
         for _ in range(max_halvings + 1):
+            alpha *= 0.5                  # the step y_new was built with, when the loop ends
             y_new = y + alpha * d * s_x
             R_new, J_new, extra_new = fun(y_new)
             r_new = R_new / s_r
             if np.all(np.isfinite(r_new)) and np.dot(r_new, r_new) <= (1 - 1e-4 * alpha) * n2:
                 break
-            alpha *= 0.5
         else:
             if not (np.all(np.isfinite(r_new)) and np.dot(r_new, r_new) < n2):
                 return NewtonResult(y, False, it, rn, step, "line search failed", J, extra)
@@ -137,10 +137,11 @@ def _newton_hbm(y0, s_x, s_r, tol_r, tol_x, max_iter, max_halvings, mode, p, zt,
         if not np.all(np.isfinite(d)):
             return y, False, it, rn, np.inf, 3, Jf, fu, fv
         step = np.max(np.abs(d))
-        alpha = 1.0
+        alpha = 2.0
         n2 = np.dot(r, r)
         accepted = False
         for _ in range(max_halvings + 1):
+            alpha *= 0.5
             y_new = y + alpha * d * s_x
             R_new, J_new, Jf_new, fu_new, fv_new = _hbm_eval(y_new, mode, p, zt, yp, s_x, *args)
             r_new = R_new / s_r
@@ -148,7 +149,6 @@ def _newton_hbm(y0, s_x, s_r, tol_r, tol_x, max_iter, max_halvings, mode, p, zt,
             if finite and np.dot(r_new, r_new) <= (1 - 1e-4 * alpha) * n2:
                 accepted = True
                 break
-            alpha *= 0.5
         if not accepted and not (finite and np.dot(r_new, r_new) < n2):
             return y, False, it, rn, step, 4, Jf, fu, fv
         y, R, J, Jf, fu, fv, r = y_new, R_new, J_new, Jf_new, fu_new, fv_new, r_new

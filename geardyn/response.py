@@ -44,13 +44,20 @@ def branch_table(br, b, param_col="wbar", n_samples=1024):
 
 
 def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability=True,
-                 **options):
+                 verify=False, **options):
     """HBM branch of the driveline from w_bar_start to w_bar_end: DataFrame (branch order).
 
     Columns ``wbar, d4_max, d4_mean, d4_min`` (mm), ``regime``, ``stable``,
     ``newton_iterations``, ``fold``, ``bifurcation`` ("pd", "bp", "ns" or ""). The Branch
     (harmonics, ``d4_time``) is in ``df.attrs["branch"]``; ``df.attrs["completed"]`` is
     False, with ``df.attrs["stop_reason"]``, if the range was not covered.
+
+    ``verify=True`` adds ``return_residual``: at every point the shooting check
+    :meth:`~geardyn.continuation.Branch.return_residual` (one base period integrated by
+    geardyn.rk from the HBM state; a few ms per point). Hill's ``stable`` is a statement
+    about the truncated HBM system: an HBM point whose time integration does not come back
+    to it (residual far above the truncation level of its no-impact neighbours) is not an
+    orbit of the equations, stable or not. No threshold is applied; the number is reported.
     """
     if not isinstance(params, Parameters):
         raise TypeError("params: expected geardyn.Parameters (see geardyn.paper_parameters())")
@@ -58,7 +65,10 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
     br = solve_and_continue(sys, wbar_start, wbar_end, nmax=nmax, eta=eta,
                             stability=stability, **options)
     df = branch_table(br, params.b)
+    if verify:
+        df["return_residual"] = [br.return_residual(i) for i in range(len(br))]
     df.attrs["settings"] = dict(nmax=nmax, eta=eta, wbar_start=wbar_start, wbar_end=wbar_end,
+                                verify=verify,
                                 params=params.as_dict(), **{k: v for k, v in options.items()
                                                             if k != "progress"})
     return df

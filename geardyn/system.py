@@ -85,6 +85,11 @@ def make_system(M, C, K, elements, F0=None, harmonics=(), x_scale=None, names=()
     for name, A in (("M", M), ("C", C), ("K", K)):
         if A.shape != (n, n) or not np.all(np.isfinite(A)):
             raise ValueError(f"{name}: must be a finite {n}x{n} matrix, got shape {A.shape}")
+        if np.max(np.abs(A - A.T), initial=0.0) > 1e-10 * np.max(np.abs(A), initial=0.0):
+            # the HBM layout (geardyn.hbm, rows = harmonics) and Hill's Delta_2^-1 take the
+            # matrices as symmetric
+            raise ValueError(f"{name}: must be symmetric (max |{name} - {name}^T| = "
+                             f"{np.max(np.abs(A - A.T)):.3g})")
     if np.any(np.linalg.eigvalsh(0.5 * (M + M.T)) <= 0):
         raise ValueError("M: mass matrix must be symmetric positive definite")
     W = np.zeros((len(elements), n))

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import geardyn
-from geardyn import forces, hbm
+from geardyn import forces, hbm, hill
 from geardyn.continuation import solve_and_continue, static_solution
 
 RNG_SEED = 20150
@@ -364,3 +364,27 @@ def test_cell_quadrature_leaves_a_rounded_law_sampled():
     sys2 = driveline_system(zeta=0.013)
     assert not np.array_equal(hbm.residual(sys2, cell, X, sys.omega_ref)[0],
                               hbm.residual(sys2, point, X, sys.omega_ref)[0])
+
+
+def test_make_system_refuses_non_symmetric_matrices():
+    el = [([1.0, -1.0], forces.KIND_CUBIC, [1.0])]
+    M, K = np.eye(2), np.array([[2.0, -1.0], [-1.0, 2.0]])
+    for name in ("M", "C", "K"):
+        mats = {"M": M, "C": 0.01 * K, "K": K}
+        mats[name] = mats[name] + np.array([[0.0, 1e-3], [0.0, 0.0]])
+        with pytest.raises(ValueError, match=f"{name}: must be symmetric"):
+            geardyn.make_system(mats["M"], mats["C"], mats["K"], el)
+
+
+def test_hill_of_a_non_finite_jacobian_is_nan_not_stable():
+    sys = geardyn.make_system([[1.0]], [[0.1]], [[1.0]], [([1.0], forces.KIND_CUBIC, [0.5])],
+                              harmonics=[(1.0, [0.1], [0.0])])
+    basis = hbm.HarmonicBasis(3, 1)
+    _, J, _, (fu, fv) = hbm.residual(sys, basis, np.zeros((basis.H, 1)), 1.0)
+    assert hill.is_stable(hill.floquet_exponents(sys, basis, 1.0, J, fv), 1.0, 1)
+    for bad in (np.inf, np.nan):
+        Jb = J.copy()
+        Jb[0, 0] = bad
+        ex = hill.floquet_exponents(sys, basis, 1.0, Jb, fv)
+        assert ex.shape == (2,) and np.all(np.isnan(ex))
+        assert not hill.is_stable(ex, 1.0, 1)

@@ -178,3 +178,15 @@ def test_bad_inputs():
     resp = hbm_response(P, 0.8, 0.82, nmax=2, eta=1, stability=False)
     with pytest.raises(ValueError, match="response"):
         hbm_sweep(P, 0.8, 0.82, "up", nmax=2, eta=1, response=resp)
+
+
+def test_verify_adds_the_return_residual():
+    p = geardyn.paper_parameters(case="IV", zeta=0.013)
+    df = geardyn.hbm_response(p, 0.80, 0.83, nmax=6, eta=2, verify=True)
+    assert "return_residual" in df.columns and df.attrs["settings"]["verify"]
+    r = df["return_residual"].to_numpy()
+    # far below resonance, no impact: the HBM points are orbits to the truncation level
+    assert np.all(np.isfinite(r)) and r.max() < 2e-3
+    br = df.attrs["branch"]
+    assert r[len(r) // 2] == br.return_residual(len(r) // 2)
+    assert "return_residual" not in geardyn.hbm_response(p, 0.80, 0.81).columns
