@@ -129,7 +129,7 @@ def residual(sys, basis: HarmonicBasis, X, w, Fhat=None, jacobian=True):
     X = np.ascontiguousarray(X, dtype=float).reshape(H, n)
     if Fhat is None:
         Fhat = b.forcing(sys)
-    L2, L1, L0 = _linear_blocks(sys, b)
+    L2, L1, L0 = _linear_blocks(sys, b)[:3]
     cell = b.quadrature == "cell"
     R, J, Jw, fu, fv = _aft(X, w / b.eta, b.E, b.ED, b.P, b.D, sys.W, sys.kinds, sys.offsets,
                             sys.pars, sys.M, sys.C, sys.K, Fhat, L2, L1, L0, cell, jacobian)
@@ -214,7 +214,8 @@ def _aft(X, Wb, E, ED, P, D, W, kinds, offsets, pars, M, C, K, Fhat, L2, L1, L0,
 
 
 def _linear_blocks(sys, basis):
-    """D^2 (x) M, D (x) C, I (x) K (flattened like J), cached on the basis per system."""
+    """D^2 (x) M, D (x) C, I (x) K of the residual and D (x) M, I (x) C of Hill's Delta_1
+    (geardyn.hill), flattened like J, cached on the basis per system."""
     cache = basis.__dict__.setdefault("_linear_cache", {})
     hit = cache.get(id(sys))
     if hit is not None and hit[0] is sys:
@@ -223,7 +224,8 @@ def _linear_blocks(sys, basis):
 
     def block(A, B):       # [h n + j, k n + i] = A[h, k] B[i, j]
         return np.einsum("hk,ij->hjki", A, B).reshape(H * n, H * n)
-    out = (block(basis.D2, sys.M), block(basis.D, sys.C), block(np.eye(H), sys.K))
+    out = (block(basis.D2, sys.M), block(basis.D, sys.C), block(np.eye(H), sys.K),
+           block(basis.D, sys.M), block(np.eye(H), sys.C))
     if len(cache) > 8:
         cache.clear()
     cache[id(sys)] = (sys, out)

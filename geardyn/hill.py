@@ -48,6 +48,8 @@ import numpy as np
 from numba import njit, types
 from numba.extending import get_cython_function_address
 
+from . import hbm
+
 TOL_RE = 1e-6
 TOL_PD = 1e-2   # a conjugate pair with |sin(Im lambda T_b)| <= TOL_PD, Re mu < 0, is one exponent
 
@@ -64,10 +66,10 @@ def floquet_exponents(sys, basis, w, J, fv, return_all=False):
     n = sys.n
     if not (np.all(np.isfinite(J)) and np.all(np.isfinite(fv))):
         return _failed(n, basis, return_all)
-    L1 = _rate_blocks(sys, basis)
+    DM, IC = hbm._linear_blocks(sys, basis)[3:]
     lam, centroid, info = _spectrum(np.ascontiguousarray(J, dtype=float),
                                     np.ascontiguousarray(fv, dtype=float), w / basis.eta,
-                                    L1[0], L1[1], np.linalg.inv(sys.M), sys.W, basis.E,
+                                    DM, IC, np.linalg.inv(sys.M), sys.W, basis.E,
                                     basis.P, basis.nmax)
     if info != 0 or not np.all(np.isfinite(lam)):
         return _failed(n, basis, return_all)
@@ -90,23 +92,6 @@ def _failed(n, basis, return_all):
         m2 = 2 * n * basis.H
         return sel, np.full(m2, np.nan + 0j), np.full(m2, np.nan)
     return sel
-
-
-def _rate_blocks(sys, basis):
-    """D (x) M and I (x) C of Delta_1, flattened like the HBM Jacobian, cached on the basis."""
-    cache = basis.__dict__.setdefault("_rate_cache", {})
-    hit = cache.get(id(sys))
-    if hit is not None and hit[0] is sys:
-        return hit[1]
-    H, n = basis.H, sys.n
-
-    def block(A, B):       # [h n + j, k n + i] = A[h, k] B[i, j]
-        return np.einsum("hk,ij->hjki", A, B).reshape(H * n, H * n)
-    out = (block(basis.D, sys.M), block(np.eye(H), sys.C))
-    if len(cache) > 8:
-        cache.clear()
-    cache[id(sys)] = (sys, out)
-    return out
 
 
 llvm.add_symbol("geardyn_dgeev", get_cython_function_address("scipy.linalg.cython_lapack", "dgeev"))

@@ -170,7 +170,7 @@ def newton_hbm(sys, basis, Fhat, y0, s_x, s_r, p=None, zt=None, yp=None, tol_r=1
     """
     H, n = basis.H, sys.n
     m = H * n
-    L2, L1, L0 = hbm._linear_blocks(sys, basis)
+    L2, L1, L0 = hbm._linear_blocks(sys, basis)[:3]
     if p is None:
         mode, pv = 1, 0.0
         zt = np.ascontiguousarray(zt, dtype=float)
