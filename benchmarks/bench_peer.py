@@ -140,6 +140,10 @@ def run_geardyn(nt, repeat):
         times.append(t)
     w, amp, stable = geardyn_branch(res)
     fig = P.branch_figures(w, amp)
+    # geardyn's own fold location: cubic Hermite interpolation between the two points whose
+    # tangents' w-components differ in sign (geardyn.bifurcation.fold_points), all folds
+    from geardyn.bifurcation import fold_points
+    refined = [d["p"] for d in fold_points(res, 1.0)]
     out = dict(code="geardyn", version=geardyn.__version__, seconds_median=statistics.median(times),
                seconds_all=times, seconds_warmup=t_warm, n_points=fig["n_points"],
                amp_max=fig["amp_max"], amp_peak=fig["amp_peak"], w_at_amp_max=fig["w_at_amp_max"],
@@ -147,7 +151,8 @@ def run_geardyn(nt, repeat):
                n_decreasing=fig["n_decreasing"], w_first=fig["w_first"], w_last=fig["w_last"],
                n_turning_points_raw=fig["n_turning_points_raw"],
                backward_travel=fig["backward_travel"],
-               n_unstable=None if stable is None else int(np.sum(~stable)))
+               n_unstable=None if stable is None else int(np.sum(~stable)),
+               folds_refined=refined)
     return out, "ok"
 
 
@@ -210,6 +215,10 @@ def main(argv=None):
         print(f"{'':8s} vs reference: d(peak amp) = {out['amp_peak'] - ref['amp_peak']:+.2e}, "
               f"d(fold max) = {_fold(out, 'max') - ref['fold_w_max']:+.2e}, "
               f"d(fold min) = {_fold(out, 'min') - ref['fold_w_min']:+.2e}")
+    if gd is not None:
+        print(f"geardyn  folds refined by geardyn.bifurcation.fold_points (Hermite): "
+              + ", ".join(f"{f:.6f}" for f in gd["folds_refined"])
+              + f"; reference {ref['fold_w_max']:.6f}, {ref['fold_w_min']:.6f}")
     summary = dict(nt=a.nt, nmax=P.NMAX, gear_law=law,
                    reference={k: ref[k] for k in ("fold_w_max", "fold_w_min", "amp_peak")},
                    geardyn=gd if gd is not None else gd_msg,
