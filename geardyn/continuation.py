@@ -13,9 +13,11 @@ says so. The orientation is constant along a branch, through its folds; a step t
 on the other leg of a fold tighter than itself flips it (the N_max = 24 branch has folds
 that turn through 2 rad within 1e-4 of arclength), and is retried shorter. A flip is
 accepted at the smallest step only (a simple branch point flips it too). A fold is
-flagged where the lam-component of the tangent changes sign. Hill stability (geardyn.hill) is computed at
-every point when ``stability=True``; period-doubling (a real multiplier crossing -1),
-branch points (+1 without a fold) and Neimark-Sacker crossings are flagged from it.
+flagged where the lam-component of the tangent changes sign. Hill stability
+(geardyn.hill) is computed at every point when ``stability=True``; period-doubling (a real
+multiplier crossing -1), branch points (+1 without a fold) and Neimark-Sacker crossings
+are flagged from it. The frequency continuation's Newton is compiled
+(:func:`geardyn.newton.newton_hbm`), a parameter continuation's is the generic one.
 """
 from __future__ import annotations
 
