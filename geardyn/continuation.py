@@ -26,10 +26,9 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-import scipy.linalg
 
 from . import hbm, hill, rk
-from .newton import newton, newton_hbm
+from .newton import newton, newton_hbm, tangent
 
 
 @dataclasses.dataclass
@@ -271,26 +270,15 @@ def _unpack(res):
 
 def _tangent(Jfull_scaled, t_prev):
     """Unit null vector t of the scaled (m x m+1) Jacobian J, oriented along t_prev, and the
-    orientation sign det [J; t^T] of the branch there.
+    orientation sign det [J; t^T] of the branch there (:func:`geardyn.newton.tangent`, one
+    LU factorisation of [J; t_prev^T]).
 
-    With u the solution of [J; t_prev^T] u = e_{m+1} and t = +-u / |u|, the determinant
-    lemma gives det [J; t^T] = det [J; t_prev^T] (t . u): one LU factorisation gives both.
     The sign is constant along a regularly traced branch, folds included; it flips where
     a step jumps from one leg of a tight fold onto the other without going round it, and
     at a simple branch point.
     """
-    m = Jfull_scaled.shape[0]
-    A = np.vstack([Jfull_scaled, t_prev[None, :]])
-    lu, piv = scipy.linalg.lu_factor(A, check_finite=False)
-    rhs = np.zeros(m + 1)
-    rhs[-1] = 1.0
-    u = scipy.linalg.lu_solve((lu, piv), rhs, check_finite=False)
-    t = u / np.linalg.norm(u)
-    if t @ t_prev < 0:
-        t = -t
-    parity = np.count_nonzero(piv != np.arange(m + 1)) % 2
-    orient = (-1.0) ** parity * np.prod(np.sign(np.diag(lu))) * np.sign(t @ u)
-    return t, orient
+    return tangent(np.ascontiguousarray(Jfull_scaled, dtype=float),
+                   np.ascontiguousarray(t_prev, dtype=float))
 
 
 def solve_and_continue(sys, w_start, w_end, nmax, eta=1, nt=None, X0=None, stability=True,

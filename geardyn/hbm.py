@@ -20,6 +20,15 @@ Runge-Kutta integrator calls) and projected back: that is the AFT. The analytic 
 comes from the kernels' derivatives; dR/dw follows from the W-dependence of the linear
 terms and of the rate argument. Unknowns are flattened harmonic-major (index h*n + j).
 
+The blocks G(c) = P diag(c) E (c a sample vector: df/du, df/dv) are not multiplied out
+(H x N_t x H operations) but filled from the first 2 N_max harmonics of c by the product
+formulas, e.g. (2/N_t) sum_j c_j cos(h tau_j) cos(k tau_j) = (C_{h-k} + C_{h+k}) / N_t
+with C_q = sum_j c_j cos(q tau_j) (:func:`_gram`, exact for N_t > 4 N_max: then
+P = diag(1, 2, 2, ...) E^T / N_t); the rate and neighbour terms are G(df/dv) D and
+G(dF/drho_{j-+1}) R_{-+1}, with R_{-+1} = P E_{-+1} the rotation of each harmonic by one
+sample. The coefficients C_q, S_q cost N_t (4 N_max + 1) operations per element and term,
+the fill O(H^2): the Jacobian's cost hardly grows with N_t.
+
 Aliasing: N_t samples represent the products of the nonlinear law exactly only up to a
 polynomial degree; ``N_t <= 4 N_max`` aliases even a cubic term back onto the retained
 harmonics and is refused. The default oversamples the contact kinks: N_t = the power of
@@ -91,6 +100,16 @@ class HarmonicBasis:
         self.D2 = D @ D
         self.ED = self.E @ D
         self.harmonic_of_row = np.concatenate([[0], np.repeat(k, 2)])
+        # harmonics 0..2 nmax on the same samples (products of two retained harmonics), and
+        # E shifted by -+1 sample expressed in the basis, kept block-diagonal (exact)
+        q = np.arange(1, 2 * self.nmax + 1)
+        self.E2 = np.empty((self.nt, 4 * self.nmax + 1))
+        self.E2[:, 0] = 1.0
+        self.E2[:, 1::2] = np.cos(np.outer(tau, q))
+        self.E2[:, 2::2] = np.sin(np.outer(tau, q))
+        block = np.abs(D) + np.eye(self.H) + (np.abs(D) @ np.abs(D) > 0) > 0
+        self.Rm = np.where(block, self.P @ np.roll(self.E, 1, axis=0), 0.0)
+        self.Rp = np.where(block, self.P @ np.roll(self.E, -1, axis=0), 0.0)
 
     def synthesis(self, tau):
         """Matrix mapping coefficients to samples at base-period phases ``tau``."""
@@ -131,21 +150,73 @@ def residual(sys, basis: HarmonicBasis, X, w, Fhat=None, jacobian=True):
         Fhat = b.forcing(sys)
     L2, L1, L0 = _linear_blocks(sys, b)[:3]
     cell = b.quadrature == "cell"
-    R, J, Jw, fu, fv = _aft(X, w / b.eta, b.E, b.ED, b.P, b.D, sys.W, sys.kinds, sys.offsets,
-                            sys.pars, sys.M, sys.C, sys.K, Fhat, L2, L1, L0, cell, jacobian)
+    R, J, Jw, fu, fv = _aft(X, w / b.eta, b.E, b.ED, b.P, b.D, b.E2, b.Rm, b.Rp, sys.W,
+                            sys.kinds, sys.offsets, sys.pars, sys.M, sys.C, sys.K, Fhat, L2, L1,
+                            L0, cell, jacobian)
     if not jacobian:
         return R, None, None, (fu, fv)
     return R, J, Jw / b.eta, (fu, fv)
 
 
 @njit(cache=True)
-def _aft(X, Wb, E, ED, P, D, W, kinds, offsets, pars, M, C, K, Fhat, L2, L1, L0, cell,
-         jacobian):
+def _gram(c, E2, H):
+    """G(c) = P diag(c) E (H x H) from the harmonics 0..2 N_max of the samples c (module
+    docstring): C_q = sum_j c_j cos(q tau_j), S_q = sum_j c_j sin(q tau_j) (S_{-q} = -S_q)."""
+    nt = c.shape[0]
+    nmax = (H - 1) // 2
+    coef = np.zeros(E2.shape[1])
+    for j in range(nt):
+        cj = c[j]
+        if cj != 0.0:
+            for q in range(E2.shape[1]):
+                coef[q] += cj * E2[j, q]
+    Cq = np.empty(2 * nmax + 1)
+    Sq = np.zeros(2 * nmax + 1)
+    Cq[0] = coef[0]
+    for q in range(1, 2 * nmax + 1):
+        Cq[q] = coef[2 * q - 1]
+        Sq[q] = coef[2 * q]
+    a = 1.0 / nt
+    G = np.empty((H, H))
+    G[0, 0] = a * Cq[0]
+    for k in range(1, nmax + 1):
+        G[0, 2 * k - 1] = a * Cq[k]
+        G[0, 2 * k] = a * Sq[k]
+        G[2 * k - 1, 0] = 2.0 * a * Cq[k]
+        G[2 * k, 0] = 2.0 * a * Sq[k]
+    for h in range(1, nmax + 1):
+        for k in range(1, nmax + 1):
+            d = h - k
+            sd = Sq[d] if d > 0 else -Sq[-d]          # S_{h-k}
+            ca, cb = Cq[abs(d)], Cq[h + k]
+            G[2 * h - 1, 2 * k - 1] = a * (ca + cb)           # cos h . cos k
+            G[2 * h - 1, 2 * k] = a * (Sq[h + k] - sd)       # cos h . sin k
+            G[2 * h, 2 * k - 1] = a * (Sq[h + k] + sd)       # sin h . cos k
+            G[2 * h, 2 * k] = a * (ca - cb)                   # sin h . sin k
+    return G
+
+
+@njit(cache=True)
+def _add_times_blocks(G, T, B, scale):
+    """G += scale T B for B block-diagonal in the harmonics (1 x 1 at 0, 2 x 2 per k)."""
+    H = G.shape[0]
+    for r in range(H):
+        G[r, 0] += scale * T[r, 0] * B[0, 0]
+    for k in range(1, (H - 1) // 2 + 1):
+        c, s_ = 2 * k - 1, 2 * k
+        for r in range(H):
+            G[r, c] += scale * (T[r, c] * B[c, c] + T[r, s_] * B[s_, c])
+            G[r, s_] += scale * (T[r, c] * B[c, s_] + T[r, s_] * B[s_, s_])
+
+
+@njit(cache=True)
+def _aft(X, Wb, E, ED, P, D, E2, Rm, Rp, W, kinds, offsets, pars, M, C, K, Fhat, L2, L1, L0,
+         cell, jacobian):
     """The module equation's R, dR/dX and dR/dW (W = w / eta) with the AFT forces.
 
-    Nonlinear part of the Jacobian: G_e = P Q_e, Q_e = diag(fu_e) E + W diag(fv_e) E D
-    (+ the cell means' neighbour bands diag(dF/drho_{j-+1}) E_{-+1} of gear elements),
-    entering as G_e (x) w_e w_e^T: J[h n + j, k n + i] += G_e[h, k] w_e[j] w_e[i].
+    Nonlinear part of the Jacobian: G_e = G(fu_e) + W G(fv_e) D (+ the cell means'
+    neighbour terms G(dF/drho_{j-+1}) R_{-+1} of gear elements), G(c) = P diag(c) E by
+    :func:`_gram`, entering as G_e (x) w_e w_e^T: J[h n + j, k n + i] += G_e[h, k] w_e[j] w_e[i].
     """
     nt, H = E.shape
     n = X.shape[1]
@@ -161,8 +232,8 @@ def _aft(X, Wb, E, ED, P, D, W, kinds, offsets, pars, M, C, K, Fhat, L2, L1, L0,
         _cell_means(kinds, offsets, pars, u, f, fu, f_prev, f_next)
     DX = D @ X
     DDX = D @ DX
-    Rm = (Wb * Wb) * (DDX @ M) + Wb * (DX @ C) + X @ K + P @ (np.ascontiguousarray(f.T) @ W) - Fhat
-    R = Rm.reshape(m)
+    Rm_ = (Wb * Wb) * (DDX @ M) + Wb * (DX @ C) + X @ K + P @ (np.ascontiguousarray(f.T) @ W) - Fhat
+    R = Rm_.reshape(m)
     if not jacobian:
         return R, np.zeros((0, 0)), np.zeros(0), fu, fv
     J = np.empty((m, m))
@@ -170,25 +241,18 @@ def _aft(X, Wb, E, ED, P, D, W, kinds, offsets, pars, M, C, K, Fhat, L2, L1, L0,
         for c in range(m):
             J[a, c] = (Wb * Wb) * L2[a, c] + Wb * L1[a, c] + L0[a, c]
     dR = 2.0 * Wb * (DDX @ M) + DX @ C
-    Q = np.empty((nt, H))
     for e in range(ne):
         has_v = False
         for j in range(nt):
             if fv[e, j] != 0.0:
                 has_v = True
                 break
-        band = cell and kinds[e] == forces.KIND_GEAR
-        for j in range(nt):
-            jp = j - 1 if j > 0 else nt - 1
-            jn = j + 1 if j < nt - 1 else 0
-            for k in range(H):
-                q = fu[e, j] * E[j, k]
-                if has_v:
-                    q += Wb * fv[e, j] * ED[j, k]
-                if band:
-                    q += f_prev[e, j] * E[jp, k] + f_next[e, j] * E[jn, k]
-                Q[j, k] = q
-        G = P @ Q
+        G = _gram(fu[e], E2, H)
+        if has_v:
+            _add_times_blocks(G, _gram(fv[e], E2, H), D, Wb)
+        if cell and kinds[e] == forces.KIND_GEAR:
+            _add_times_blocks(G, _gram(f_prev[e], E2, H), Rm, 1.0)
+            _add_times_blocks(G, _gram(f_next[e], E2, H), Rp, 1.0)
         for h in range(H):
             for k in range(H):
                 g = G[h, k]
@@ -214,8 +278,9 @@ def _aft(X, Wb, E, ED, P, D, W, kinds, offsets, pars, M, C, K, Fhat, L2, L1, L0,
 
 
 def _linear_blocks(sys, basis):
-    """D^2 (x) M, D (x) C, I (x) K of the residual and D (x) M, I (x) C of Hill's Delta_1
-    (geardyn.hill), flattened like J, cached on the basis per system."""
+    """D^2 (x) M, D (x) C, I (x) K of the residual, D (x) M, I (x) C of Hill's Delta_1 and
+    M^-1 (geardyn.hill; None if M is singular), the blocks flattened like J, cached on the
+    basis per system."""
     cache = basis.__dict__.setdefault("_linear_cache", {})
     hit = cache.get(id(sys))
     if hit is not None and hit[0] is sys:
@@ -224,8 +289,12 @@ def _linear_blocks(sys, basis):
 
     def block(A, B):       # [h n + j, k n + i] = A[h, k] B[i, j]
         return np.einsum("hk,ij->hjki", A, B).reshape(H * n, H * n)
+    try:
+        Minv = np.linalg.inv(sys.M)
+    except np.linalg.LinAlgError:
+        Minv = None        # the residual does not need it; Hill refuses a singular M
     out = (block(basis.D2, sys.M), block(basis.D, sys.C), block(np.eye(H), sys.K),
-           block(basis.D, sys.M), block(np.eye(H), sys.C))
+           block(basis.D, sys.M), block(np.eye(H), sys.C), Minv)
     if len(cache) > 8:
         cache.clear()
     cache[id(sys)] = (sys, out)

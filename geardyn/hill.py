@@ -64,13 +64,12 @@ def floquet_exponents(sys, basis, w, J, fv, return_all=False):
     (not stable, and no bifurcation flag next to it) instead of an exception.
     """
     n = sys.n
-    if not (np.all(np.isfinite(J)) and np.all(np.isfinite(fv))):
-        return _failed(n, basis, return_all)
-    DM, IC = hbm._linear_blocks(sys, basis)[3:]
+    DM, IC, Minv = hbm._linear_blocks(sys, basis)[3:6]
+    if Minv is None:
+        raise np.linalg.LinAlgError("sys.M: singular mass matrix; Hill's method needs M^-1")
     lam, centroid, info = _spectrum(np.ascontiguousarray(J, dtype=float),
                                     np.ascontiguousarray(fv, dtype=float), w / basis.eta,
-                                    DM, IC, np.linalg.inv(sys.M), sys.W, basis.E,
-                                    basis.P, basis.nmax)
+                                    DM, IC, Minv, sys.W, basis.E2, basis.nmax)
     if info != 0 or not np.all(np.isfinite(lam)):
         return _failed(n, basis, return_all)
     # exact ties (a heavily truncated basis clips a copy's spectrum back onto k = 0) go
@@ -99,14 +98,17 @@ _dgeev = types.ExternalFunction("geardyn_dgeev", types.void(*([types.voidptr] * 
 
 
 @njit(cache=True, nogil=True)
-def _spectrum(J, fv, Wb, DM, IC, Minv, W, E, P, nmax):
+def _spectrum(J, fv, Wb, DM, IC, Minv, W, E2, nmax):
     """Hill spectrum lam (2 m) of the module's quadratic eigenproblem by LAPACK dgeev on
     its companion matrix [[0, I], [-Delta_2^-1 Delta_0, -Delta_2^-1 Delta_1]], and the
-    |centroid| of each eigenvector's exponential spectrum; returns (lam, centroid, info)."""
+    |centroid| of each eigenvector's exponential spectrum; returns (lam, centroid, info),
+    info = -1 (nothing computed) when J or fv is not finite."""
     m = J.shape[0]
     n = Minv.shape[0]
     H = m // n
-    nt = E.shape[0]
+    nt = E2.shape[0]
+    if not (np.all(np.isfinite(J)) and np.all(np.isfinite(fv))):
+        return np.zeros(2 * m, np.complex128), np.zeros(2 * m), -1
     D1 = 2.0 * Wb * DM + IC
     for e in range(W.shape[0]):
         nz = False
@@ -116,11 +118,7 @@ def _spectrum(J, fv, Wb, DM, IC, Minv, W, E, P, nmax):
                 break
         if not nz:
             continue
-        Q = np.empty((nt, H))
-        for j in range(nt):
-            for k in range(H):
-                Q[j, k] = fv[e, j] * E[j, k]
-        G = P @ Q
+        G = hbm._gram(fv[e], E2, H)          # P diag(fv_e) E
         for h in range(H):
             for k in range(H):
                 for a in range(n):

@@ -15,14 +15,19 @@ numba for the HBM equations of a frequency continuation, R of :mod:`geardyn.hbm`
 without the pseudo-arclength row; the whole solve is one call that releases the GIL (Hill
 eigenproblems run in threads beside it). :func:`newton` serves every other problem
 (continuation in a model parameter, static equilibria, bifurcation points).
+
+:func:`tangent` is the continuation's tangent and orientation from one compiled LU
+factorisation (LAPACK dgetrf, called from numba as :mod:`geardyn.hill` calls dgeev).
 """
 from __future__ import annotations
 
 import dataclasses
 
+import llvmlite.binding as llvm
 import numpy as np
 import scipy.linalg
-from numba import njit
+from numba import njit, types
+from numba.extending import get_cython_function_address
 
 from . import hbm
 
@@ -89,8 +94,8 @@ REASONS = ("residual", "residual and step", "non-finite residual at start", "sin
 
 
 @njit(cache=True)
-def _hbm_eval(y, mode, p, zt, yp, s_x, omega_ref, eta, E, ED, P, D, W, kinds, offsets, pars,
-              M, C, K, Fhat, L2, L1, L0, cell):
+def _hbm_eval(y, mode, p, zt, yp, s_x, omega_ref, eta, E, ED, P, D, E2, Rm, Rp, W, kinds,
+              offsets, pars, M, C, K, Fhat, L2, L1, L0, cell):
     """The corrector's equations at y and their Jacobian (see :func:`newton_hbm`), with
     [dR/dX | dR/dp] (m x m+1) and the force-rate samples fv."""
     H, n = Fhat.shape
@@ -98,8 +103,8 @@ def _hbm_eval(y, mode, p, zt, yp, s_x, omega_ref, eta, E, ED, P, D, W, kinds, of
     if mode == 1:
         p = y[m]
     X = np.ascontiguousarray(y[:m]).reshape(H, n)
-    R, J, Jw, fu, fv = hbm._aft(X, p * omega_ref / eta, E, ED, P, D, W, kinds, offsets, pars,
-                                M, C, K, Fhat, L2, L1, L0, cell, True)
+    R, J, Jw, fu, fv = hbm._aft(X, p * omega_ref / eta, E, ED, P, D, E2, Rm, Rp, W, kinds,
+                                offsets, pars, M, C, K, Fhat, L2, L1, L0, cell, True)
     Jf = np.empty((m, m + 1))
     Jf[:, :m] = J
     Jf[:, m] = Jw * (omega_ref / eta)
@@ -116,9 +121,10 @@ def _hbm_eval(y, mode, p, zt, yp, s_x, omega_ref, eta, E, ED, P, D, W, kinds, of
 
 @njit(cache=True, nogil=True)
 def _newton_hbm(y0, s_x, s_r, tol_r, tol_x, max_iter, max_halvings, mode, p, zt, yp,
-                omega_ref, eta, E, ED, P, D, W, kinds, offsets, pars, M, C, K, Fhat, L2, L1, L0,
-                cell):
-    args = (omega_ref, eta, E, ED, P, D, W, kinds, offsets, pars, M, C, K, Fhat, L2, L1, L0, cell)
+                omega_ref, eta, E, ED, P, D, E2, Rm, Rp, W, kinds, offsets, pars, M, C, K, Fhat,
+                L2, L1, L0, cell):
+    args = (omega_ref, eta, E, ED, P, D, E2, Rm, Rp, W, kinds, offsets, pars, M, C, K, Fhat, L2,
+            L1, L0, cell)
     y = y0.copy()
     R, J, Jf, fu, fv = _hbm_eval(y, mode, p, zt, yp, s_x, *args)
     r = R / s_r
@@ -182,8 +188,70 @@ def newton_hbm(sys, basis, Fhat, y0, s_x, s_r, p=None, zt=None, yp=None, tol_r=1
         np.ascontiguousarray(y0, dtype=float), np.ascontiguousarray(s_x, dtype=float),
         np.ascontiguousarray(s_r, dtype=float), float(tol_r), float(tol_x), int(max_iter),
         int(max_halvings), mode, pv, zt, yp, float(sys.omega_ref), float(basis.eta),
-        basis.E, basis.ED, basis.P, basis.D, sys.W, sys.kinds, sys.offsets, sys.pars,
+        basis.E, basis.ED, basis.P, basis.D, basis.E2, basis.Rm, basis.Rp, sys.W, sys.kinds,
+        sys.offsets, sys.pars,
         sys.M, sys.C, sys.K, np.ascontiguousarray(Fhat, dtype=float), L2, L1, L0,
         basis.quadrature == "cell")
     reason = REASONS[code] if code != 5 else f"no convergence in {max_iter} iterations"
     return NewtonResult(y, bool(ok), int(it), float(rn), float(step), reason, Jf, (fu, fv))
+
+
+# --- the tangent of the continuation: one LU of [J; t_prev^T] ------------------------------
+
+llvm.add_symbol("geardyn_dgetrf", get_cython_function_address("scipy.linalg.cython_lapack", "dgetrf"))
+_dgetrf = types.ExternalFunction("geardyn_dgetrf", types.void(*([types.voidptr] * 6)))
+
+
+@njit(cache=True, nogil=True)
+def tangent(Js, t_prev):
+    """Unit null vector t of the scaled m x (m+1) Jacobian ``Js``, oriented along ``t_prev``,
+    and the orientation sign det [Js; t^T] of the branch there: (t, sign).
+
+    With u the solution of A u = e_{m+1}, A = [Js; t_prev^T], and t = +-u / |u|, the
+    determinant lemma gives det [Js; t^T] = det A (t . u), so one LU factorisation
+    P L U = A (LAPACK dgetrf) gives both: det A = (-1)^(row swaps) prod diag U. A singular A
+    (dgetrf's info > 0) or a non-finite one gives t = NaN and sign 0.
+    """
+    m = Js.shape[0]
+    N = m + 1
+    F = np.empty((N, N))            # F[j, i] = A[i, j]: C-order F is A in Fortran order
+    for i in range(m):
+        for j in range(N):
+            F[j, i] = Js[i, j]
+    for j in range(N):
+        F[j, m] = t_prev[j]
+    nn = np.array([N], np.int32)
+    piv = np.empty(N, np.int32)
+    info = np.zeros(1, np.int32)
+    _dgetrf(nn.ctypes, nn.ctypes, F.ctypes, nn.ctypes, piv.ctypes, info.ctypes)
+    u = np.zeros(N)
+    if info[0] != 0:
+        u[:] = np.nan
+        return u, 0.0
+    u[N - 1] = 1.0
+    swaps = 0
+    for i in range(N):              # u <- P^T e_{m+1}
+        k = piv[i] - 1
+        if k != i:
+            u[i], u[k] = u[k], u[i]
+            swaps += 1
+    for k in range(N):              # L (unit lower, L[i, k] = F[k, i]) by columns
+        for i in range(k + 1, N):
+            u[i] -= F[k, i] * u[k]
+    sign = 1.0 if swaps % 2 == 0 else -1.0
+    for k in range(N - 1, -1, -1):  # U (U[i, k] = F[k, i]) by columns
+        d = F[k, k]
+        sign *= 1.0 if d > 0 else -1.0
+        u[k] /= d
+        for i in range(k):
+            u[i] -= F[k, i] * u[k]
+    if not np.all(np.isfinite(u)):
+        u[:] = np.nan
+        return u, 0.0
+    nu = np.sqrt(np.sum(u * u))
+    t = u / nu
+    tu = np.sum(t * u)
+    if np.sum(t * t_prev) < 0:
+        t = -t
+        tu = -tu
+    return t, sign * (1.0 if tu > 0 else -1.0)

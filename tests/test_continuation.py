@@ -498,6 +498,27 @@ def test_tangent_orientation_is_the_determinant_sign():
         assert o == np.linalg.slogdet(np.vstack([J, t]))[0]
 
 
+def test_tangent_kernel_on_scaled_and_singular_jacobians():
+    """geardyn.newton.tangent (one LAPACK LU in numba): a null vector and the determinant
+    sign on rows scaled over 1e-5..1e5 and m up to 130; a singular [J; t_prev] gives NaN
+    and sign 0 (the corrector then retries shorter) instead of a vector."""
+    from geardyn.newton import tangent
+    rng = np.random.default_rng(11)
+    for m in (1, 2, 19, 64, 130):
+        J = rng.standard_normal((m, m + 1)) * np.exp(rng.uniform(-11.5, 11.5, (m, 1)))
+        tp = rng.standard_normal(m + 1)
+        t, o = tangent(J, tp / np.linalg.norm(tp))
+        assert abs(np.linalg.norm(t) - 1) < 1e-12 and t @ tp > 0
+        rows = np.abs(J).max(axis=1)
+        assert np.max(np.abs(J @ t) / rows) < 1e-9
+        assert o == np.linalg.slogdet(np.vstack([J, t]))[0]
+    t, o = tangent(np.zeros((3, 4)), np.array([0.0, 0.0, 0.0, 1.0]))
+    assert np.all(np.isnan(t)) and o == 0.0
+    J = np.array([[1.0, 2.0, 0.0], [2.0, 4.0, 0.0]])   # rank 1: no unique null vector
+    t, o = tangent(J, np.array([0.0, 0.0, 1.0]))
+    assert np.all(np.isnan(t)) and o == 0.0
+
+
 def test_n24_traces_through_its_tight_folds_with_one_orientation():
     """N_max = 24 (eta = 2) from 0.80 to 1.00: folds that turn through ~2 rad within 1e-4
     of arclength. Before the orientation check a step landed on the far leg of such a fold

@@ -388,3 +388,33 @@ def test_hill_of_a_non_finite_jacobian_is_nan_not_stable():
         ex = hill.floquet_exponents(sys, basis, 1.0, Jb, fv)
         assert ex.shape == (2,) and np.all(np.isnan(ex))
         assert not hill.is_stable(ex, 1.0, 1)
+        fb = fv.copy()
+        fb[0, 1] = bad                     # a non-finite force-rate sample: the same
+        assert np.all(np.isnan(hill.floquet_exponents(sys, basis, 1.0, J, fb)))
+
+
+def test_hill_refuses_a_singular_mass_matrix():
+    """make_system refuses a singular M; a System edited to one (M = 0, as the Jacobian
+    tests' nonlinear-only part) still has a residual, and Hill says what it lacks."""
+    sys = geardyn.make_system([[1.0]], [[0.1]], [[1.0]], [([1.0], forces.KIND_CUBIC, [0.5])],
+                              harmonics=[(1.0, [0.1], [0.0])]).replace(M=np.zeros((1, 1)))
+    basis = hbm.HarmonicBasis(3, 1)
+    R, J, _, (fu, fv) = hbm.residual(sys, basis, np.zeros((basis.H, 1)), 1.0)
+    assert np.all(np.isfinite(R)) and np.all(np.isfinite(J))
+    with pytest.raises(np.linalg.LinAlgError, match="sys.M: singular"):
+        hill.floquet_exponents(sys, basis, 1.0, J, fv)
+
+
+@pytest.mark.parametrize("nmax,nt", [(1, 5), (3, 13), (6, 128), (12, 256), (9, 1024)])
+def test_gram_blocks_are_the_dft_products(nmax, nt):
+    """The Jacobian blocks G(c) = P diag(c) E filled from 2 N_max harmonics of c (hbm._gram)
+    equal the matrix products, down to the smallest N_t the basis accepts (4 N_max + 1); the
+    one-sample rotations R_-+1 reproduce E shifted by one sample."""
+    basis = hbm.HarmonicBasis(nmax, 1, nt=nt)
+    rng = np.random.default_rng(nmax * 1000 + nt)
+    for c in (rng.standard_normal(nt), np.where(rng.random(nt) < 0.3, 1e3, 0.0)):
+        G = hbm._gram(c, basis.E2, basis.H)
+        ref = basis.P @ (c[:, None] * basis.E)
+        assert np.max(np.abs(G - ref)) < 1e-13 * np.max(np.abs(c)) * nt ** 0.5
+    assert np.max(np.abs(basis.E @ basis.Rm - np.roll(basis.E, 1, axis=0))) < 1e-12
+    assert np.max(np.abs(basis.E @ basis.Rp - np.roll(basis.E, -1, axis=0))) < 1e-12
