@@ -6,7 +6,12 @@ Case IV, zeta = 0.013, w_bar 0.80 -> 1.00:
   2. the same for N_max = 24;
   3. NS (geardyn.simulate_sweep, up and down) on the 41-point grid 0.80:0.005:1.00 against
      the N_max = 6 HBM continuation (median of --repeat runs right after the NS), both
-     timed in this one run: the ratio NS / HBM (paper: 3 h / 89 s = 121x).
+     timed in this one run: the ratio NS / HBM (paper: 3 h / 89 s = 121x);
+  4. for 1. and 2., where the time goes: the continuation alone (stability off, median of
+     --repeat runs) and the Hill eigenproblems alone (each point's Hill problem re-solved
+     serially on the traced branch: total CPU seconds and the median per point), hence the
+     floor on 2 cores with Hill at every point, max(continuation, (Hill + continuation) / 2)
+     (the tracer is serial; the Hill problems can share both cores with it).
 Prints one line per figure and a JSON summary as its last line. Timings are wall seconds
 on a shared 2-core machine: quote medians and the ratio, not single runs.
 
@@ -31,6 +36,34 @@ def hbm_run(sys_, nmax, eta, w0=0.80, w1=1.00, **kw):
     t = time.perf_counter()
     br = solve_and_continue(sys_, w0, w1, nmax=nmax, eta=eta, stability=True, **kw)
     return time.perf_counter() - t, br
+
+
+def hill_cost(br):
+    """Hill eigenproblems alone on a traced branch: each point's Jacobian is rebuilt and its
+    Hill problem timed serially (one thread). Returns (total s, median s per point); checks
+    that the exponents are the ones the continuation stored."""
+    from geardyn import hbm, hill
+    Fhat = br.basis.forcing(br.system)
+    times = []
+    for i in range(len(br)):
+        _, J, _, aux = hbm.residual(br.system, br.basis, br.X[i], br.w[i], Fhat)
+        t = time.perf_counter()
+        ex = hill.floquet_exponents(br.system, br.basis, br.w[i], J, aux[1])
+        times.append(time.perf_counter() - t)
+        if br.exponents[i] is not None and not np.allclose(ex, br.exponents[i], rtol=1e-6,
+                                                           atol=1e-9 * br.w[i], equal_nan=True):
+            raise RuntimeError(f"hill_cost: point {i} gives other exponents than the branch")
+    return float(np.sum(times)), float(np.median(times))
+
+
+def floor_line(label, t_cont, t_hill, per_point, points, t_full):
+    """One printed line (and dict) of the time split of a continuation with Hill."""
+    floor = max(t_cont, (t_hill + t_cont) / 2)
+    print(f"  {label}: continuation alone {t_cont:.3f} s; Hill alone {t_hill:.3f} s CPU "
+          f"({points} points, median {per_point * 1e3:.2f} ms each); floor on 2 cores "
+          f"{floor:.3f} s against {t_full:.3f} s measured", flush=True)
+    return dict(continuation_s=t_cont, hill_cpu_s=t_hill, hill_ms_per_point=per_point * 1e3,
+                floor_2_cores_s=floor)
 
 
 def main(argv=None):
@@ -60,6 +93,14 @@ def main(argv=None):
         print(f"HBM N_max={nmax} eta=2 Hill every point: median {med:.3f} s over {a.repeat} "
               f"(runs {', '.join(f'{t:.3f}' for t in times)}), {len(br)} points, "
               f"{sum(br.fold)} folds, completed={br.completed} ({br.stop_reason})", flush=True)
+        cont = []
+        for _ in range(a.repeat):
+            t0 = time.perf_counter()
+            solve_and_continue(sys_, 0.80, 1.00, nmax=nmax, eta=2, stability=False, **extra)
+            cont.append(time.perf_counter() - t0)
+        t_hill, per = hill_cost(br)
+        summary[f"hbm_n{nmax}"].update(floor_line(f"N_max={nmax}", statistics.median(cont),
+                                                  t_hill, per, len(br), med))
     if not a.skip_ns:
         grid = np.round(np.linspace(0.80, 1.00, 41), 6)
         t = time.perf_counter()

@@ -10,7 +10,9 @@ codes, continued through both folds. In one run this script
 2. loads the exact shooting reference (benchmarks/peer_reference.json; computed by
    peer_reference.py if missing, about a minute);
 3. times geardyn.solve_and_continue (warm-up, then the median of ``--repeat`` runs,
-   with Hill stability on), when that function exists, else says it is skipped;
+   with Hill stability on), when that function exists, else says it is skipped, with two
+   step settings (``SETTINGS``: geardyn's default step control, and larger steps), and
+   splits the time: the continuation alone, the Hill problems alone (serially);
 4. runs the pyHarm side as a subprocess of the benchmark-only venv
    (benchmarks/.venv-pyharm, made by setup_pyharm_env.sh) with its best settings;
 5. prints both times, the ratio pyHarm / geardyn, and the agreement of the two branches
@@ -27,7 +29,12 @@ import subprocess
 import sys
 import time
 
-import numpy as np
+# one BLAS thread for both codes (the pyHarm subprocess inherits it): their dense problems
+# are tiny, and OpenBLAS threads on a 2-core machine shared with Hill's worker threads made
+# geardyn 1.5x slower at N_t = 512; pyHarm was no faster with them (0.098 s against 0.089 s)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
@@ -113,19 +120,24 @@ def geardyn_branch(res):
     return w, amp, (None if st is None else np.asarray(st, dtype=bool).reshape(-1))
 
 
-def run_geardyn(nt, repeat):
+# geardyn's settings for this problem, as pyHarm gets its best ones: the frequency scale of
+# the arclength (lam_scale) is the problem's (O(1) in w here; geardyn's default 0.01 is tuned
+# to the driveline's w_bar range). "default" keeps geardyn's step control with ds_max = 0.2;
+# "large" takes larger steps (fewer points, more Newton iterations each).
+SETTINGS = {"default": dict(lam_scale=1.0, ds_max=0.2),
+            "large": dict(lam_scale=1.0, ds_max=1.0, max_angle=0.8, target_iter=6)}
+
+
+def run_geardyn(nt, repeat, settings="default"):
     import geardyn
     if not hasattr(geardyn, "solve_and_continue"):
         return None, "geardyn.solve_and_continue does not exist yet: geardyn side skipped"
 
-    def once():
+    def once(stability=True):
         t0 = time.perf_counter()
         system = make_geardyn_system()
-        # geardyn's settings for this problem, as pyHarm gets its best ones: the frequency
-        # scale of the arclength (lam_scale) is the problem's (O(1) in w here; geardyn's
-        # default 0.01 is tuned to the driveline's w_bar range), ds_max = 0.2
         res = geardyn.solve_and_continue(system, P.W_START, P.W_END, nmax=P.NMAX, eta=P.ETA,
-                                         nt=nt, stability=True, lam_scale=1.0, ds_max=0.2)
+                                         nt=nt, stability=stability, **SETTINGS[settings])
         return time.perf_counter() - t0, res
 
     t_warm, res = once()
@@ -138,13 +150,20 @@ def run_geardyn(nt, repeat):
     for _ in range(repeat):
         t, res = once()
         times.append(t)
+    # where the time goes: the continuation alone, and the Hill problems alone (serially)
+    t_cont = statistics.median(once(stability=False)[0] for _ in range(repeat))
+    from bench_hbm import hill_cost
+    t_hill, hill_pp = hill_cost(res)
     w, amp, stable = geardyn_branch(res)
     fig = P.branch_figures(w, amp)
     # geardyn's own fold location: cubic Hermite interpolation between the two points whose
     # tangents' w-components differ in sign (geardyn.bifurcation.fold_points), all folds
     from geardyn.bifurcation import fold_points
     refined = [d["p"] for d in fold_points(res, 1.0)]
-    out = dict(code="geardyn", version=geardyn.__version__, seconds_median=statistics.median(times),
+    out = dict(code="geardyn", settings=dict(name=settings, **SETTINGS[settings]),
+               continuation_alone_s=t_cont, hill_alone_cpu_s=t_hill,
+               hill_ms_per_point=hill_pp * 1e3,
+               version=geardyn.__version__, seconds_median=statistics.median(times),
                seconds_all=times, seconds_warmup=t_warm, n_points=fig["n_points"],
                amp_max=fig["amp_max"], amp_peak=fig["amp_peak"], w_at_amp_max=fig["w_at_amp_max"],
                fold_w=[f["w"] for f in fig["folds"]], folds=fig["folds"],
@@ -198,9 +217,11 @@ def main(argv=None):
           f"at w = {ref['w_at_peak']:.5f}")
 
     gd, gd_msg = run_geardyn(a.nt, a.repeat)
+    gl, gl_msg = run_geardyn(a.nt, a.repeat, "large")
     ph, ph_msg = run_pyharm(a.nt, a.repeat, a.pyharm_args.split())
     rows = []
-    for name, out, msg in (("geardyn", gd, gd_msg), ("pyHarm", ph, ph_msg)):
+    for name, out, msg in (("geardyn", gd, gd_msg), ("gd-large", gl, gl_msg),
+                           ("pyHarm", ph, ph_msg)):
         if out is None:
             print(f"{name}: {msg}")
             continue
@@ -215,13 +236,17 @@ def main(argv=None):
         print(f"{'':8s} vs reference: d(peak amp) = {out['amp_peak'] - ref['amp_peak']:+.2e}, "
               f"d(fold max) = {_fold(out, 'max') - ref['fold_w_max']:+.2e}, "
               f"d(fold min) = {_fold(out, 'min') - ref['fold_w_min']:+.2e}")
-    if gd is not None:
-        print(f"geardyn  folds refined by geardyn.bifurcation.fold_points (Hermite): "
-              + ", ".join(f"{f:.6f}" for f in gd["folds_refined"])
-              + f"; reference {ref['fold_w_max']:.6f}, {ref['fold_w_min']:.6f}")
+        if "hill_alone_cpu_s" in out:
+            print(f"{'':8s} settings {out['settings']}: continuation alone "
+                  f"{out['continuation_alone_s']:.4f} s, Hill alone {out['hill_alone_cpu_s']:.4f} s "
+                  f"CPU ({out['hill_ms_per_point']:.2f} ms per point); folds refined by "
+                  f"geardyn.bifurcation.fold_points (Hermite): "
+                  + ", ".join(f"{f:.6f}" for f in out["folds_refined"])
+                  + f"; reference {ref['fold_w_max']:.6f}, {ref['fold_w_min']:.6f}")
     summary = dict(nt=a.nt, nmax=P.NMAX, gear_law=law,
                    reference={k: ref[k] for k in ("fold_w_max", "fold_w_min", "amp_peak")},
                    geardyn=gd if gd is not None else gd_msg,
+                   geardyn_large=gl if gl is not None else gl_msg,
                    pyharm=ph if ph is not None else ph_msg)
     if gd is not None and ph is not None:
         ratio = ph["seconds_median"] / gd["seconds_median"]
@@ -232,6 +257,14 @@ def main(argv=None):
         print(f"geardyn - pyHarm: peak amp {agree['amp_peak']:+.2e}, fold w {agree['fold_max']:+.2e}, "
               f"{agree['fold_min']:+.2e}")
         summary.update(ratio=ratio, geardyn_minus_pyharm=agree)
+        if gl is not None:
+            ratio_l = ph["seconds_median"] / gl["seconds_median"]
+            # with Hill at every point of geardyn's branch, pyHarm's time over geardyn's Hill
+            # time alone bounds the ratio on one core
+            bound = ph["seconds_median"] / min(gd["hill_alone_cpu_s"], gl["hill_alone_cpu_s"])
+            print(f"ratio pyHarm / geardyn (large steps) = {ratio_l:.1f}x; pyHarm over geardyn's "
+                  f"Hill problems alone (fewest points) = {bound:.1f}x")
+            summary.update(ratio_large=ratio_l, ratio_bound_hill_one_core=bound)
     print(json.dumps(summary))
     return summary
 
