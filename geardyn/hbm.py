@@ -25,7 +25,7 @@ The blocks G(c) = P diag(c) E (c a sample vector: df/du, df/dv) are not multipli
 formulas, e.g. (2/N_t) sum_j c_j cos(h tau_j) cos(k tau_j) = (C_{h-k} + C_{h+k}) / N_t
 with C_q = sum_j c_j cos(q tau_j) (:func:`_gram`, exact for N_t > 4 N_max: then
 P = diag(1, 2, 2, ...) E^T / N_t); the rate and neighbour terms are G(df/dv) D and
-G(dF/drho_{j-+1}) R_{-+1}, with R_{-+1} = P E_{-+1} the rotation of each harmonic by one
+G(dF/drho_{j-+1}) S_{-+1}, with S_{-+1} = P E_{-+1} the rotation of each harmonic by one
 sample. The coefficients C_q, S_q cost N_t (4 N_max + 1) operations per element and term,
 the fill O(H^2): the Jacobian's cost hardly grows with N_t.
 
@@ -68,6 +68,17 @@ from numba import njit
 from . import forces
 
 
+def _trig(tau, nmax):
+    """Columns [1, cos tau, sin tau, ..., cos nmax tau, sin nmax tau] at the phases tau."""
+    tau = np.asarray(tau, dtype=float)
+    k = np.arange(1, nmax + 1)
+    E = np.empty((tau.size, 2 * nmax + 1))
+    E[:, 0] = 1.0
+    E[:, 1::2] = np.cos(np.outer(tau, k))
+    E[:, 2::2] = np.sin(np.outer(tau, k))
+    return E
+
+
 def default_nt(nmax: int) -> int:
     return int(2 ** math.ceil(math.log2(max(256, 16 * (nmax + 1)))))
 
@@ -101,25 +112,15 @@ class HarmonicBasis:
         self.ED = self.E @ D
         self.harmonic_of_row = np.concatenate([[0], np.repeat(k, 2)])
         # harmonics 0..2 nmax on the same samples (products of two retained harmonics), and
-        # E shifted by -+1 sample expressed in the basis, kept block-diagonal (exact)
-        q = np.arange(1, 2 * self.nmax + 1)
-        self.E2 = np.empty((self.nt, 4 * self.nmax + 1))
-        self.E2[:, 0] = 1.0
-        self.E2[:, 1::2] = np.cos(np.outer(tau, q))
-        self.E2[:, 2::2] = np.sin(np.outer(tau, q))
-        block = np.abs(D) + np.eye(self.H) + (np.abs(D) @ np.abs(D) > 0) > 0
-        self.Rm = np.where(block, self.P @ np.roll(self.E, 1, axis=0), 0.0)
-        self.Rp = np.where(block, self.P @ np.roll(self.E, -1, axis=0), 0.0)
+        # E shifted by -+1 sample in the basis: a rotation of each harmonic (block-diagonal)
+        self.E2 = _trig(tau, 2 * self.nmax)
+        block = self.harmonic_of_row[:, None] == self.harmonic_of_row[None, :]
+        self.Sm = np.where(block, self.P @ np.roll(self.E, 1, axis=0), 0.0)
+        self.Sp = np.where(block, self.P @ np.roll(self.E, -1, axis=0), 0.0)
 
     def synthesis(self, tau):
         """Matrix mapping coefficients to samples at base-period phases ``tau``."""
-        tau = np.asarray(tau, dtype=float)
-        k = np.arange(1, self.nmax + 1)
-        E = np.empty((tau.size, self.H))
-        E[:, 0] = 1.0
-        E[:, 1::2] = np.cos(np.outer(tau, k))
-        E[:, 2::2] = np.sin(np.outer(tau, k))
-        return E
+        return _trig(tau, self.nmax)
 
     def forcing(self, sys) -> np.ndarray:
         """F_hat (H x n): constant load and excitation orders r placed at harmonic r*eta."""
@@ -150,7 +151,7 @@ def residual(sys, basis: HarmonicBasis, X, w, Fhat=None, jacobian=True):
         Fhat = b.forcing(sys)
     L2, L1, L0 = _linear_blocks(sys, b)[:3]
     cell = b.quadrature == "cell"
-    R, J, Jw, fu, fv = _aft(X, w / b.eta, b.E, b.ED, b.P, b.D, b.E2, b.Rm, b.Rp, sys.W,
+    R, J, Jw, fu, fv = _aft(X, w / b.eta, b.E, b.ED, b.P, b.D, b.E2, b.Sm, b.Sp, sys.W,
                             sys.kinds, sys.offsets, sys.pars, sys.M, sys.C, sys.K, Fhat, L2, L1,
                             L0, cell, jacobian)
     if not jacobian:
@@ -210,12 +211,12 @@ def _add_times_blocks(G, T, B, scale):
 
 
 @njit(cache=True)
-def _aft(X, Wb, E, ED, P, D, E2, Rm, Rp, W, kinds, offsets, pars, M, C, K, Fhat, L2, L1, L0,
+def _aft(X, Wb, E, ED, P, D, E2, Sm, Sp, W, kinds, offsets, pars, M, C, K, Fhat, L2, L1, L0,
          cell, jacobian):
     """The module equation's R, dR/dX and dR/dW (W = w / eta) with the AFT forces.
 
     Nonlinear part of the Jacobian: G_e = G(fu_e) + W G(fv_e) D (+ the cell means'
-    neighbour terms G(dF/drho_{j-+1}) R_{-+1} of gear elements), G(c) = P diag(c) E by
+    neighbour terms G(dF/drho_{j-+1}) S_{-+1} of gear elements), G(c) = P diag(c) E by
     :func:`_gram`, entering as G_e (x) w_e w_e^T: J[h n + j, k n + i] += G_e[h, k] w_e[j] w_e[i].
     """
     nt, H = E.shape
@@ -232,8 +233,8 @@ def _aft(X, Wb, E, ED, P, D, E2, Rm, Rp, W, kinds, offsets, pars, M, C, K, Fhat,
         _cell_means(kinds, offsets, pars, u, f, fu, f_prev, f_next)
     DX = D @ X
     DDX = D @ DX
-    Rm_ = (Wb * Wb) * (DDX @ M) + Wb * (DX @ C) + X @ K + P @ (np.ascontiguousarray(f.T) @ W) - Fhat
-    R = Rm_.reshape(m)
+    Rm = (Wb * Wb) * (DDX @ M) + Wb * (DX @ C) + X @ K + P @ (np.ascontiguousarray(f.T) @ W) - Fhat
+    R = Rm.reshape(m)
     if not jacobian:
         return R, np.zeros((0, 0)), np.zeros(0), fu, fv
     J = np.empty((m, m))
@@ -251,8 +252,8 @@ def _aft(X, Wb, E, ED, P, D, E2, Rm, Rp, W, kinds, offsets, pars, M, C, K, Fhat,
         if has_v:
             _add_times_blocks(G, _gram(fv[e], E2, H), D, Wb)
         if cell and kinds[e] == forces.KIND_GEAR:
-            _add_times_blocks(G, _gram(f_prev[e], E2, H), Rm, 1.0)
-            _add_times_blocks(G, _gram(f_next[e], E2, H), Rp, 1.0)
+            _add_times_blocks(G, _gram(f_prev[e], E2, H), Sm, 1.0)
+            _add_times_blocks(G, _gram(f_next[e], E2, H), Sp, 1.0)
         for h in range(H):
             for k in range(H):
                 g = G[h, k]

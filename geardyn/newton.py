@@ -94,7 +94,7 @@ REASONS = ("residual", "residual and step", "non-finite residual at start", "sin
 
 
 @njit(cache=True)
-def _hbm_eval(y, mode, p, zt, yp, s_x, omega_ref, eta, E, ED, P, D, E2, Rm, Rp, W, kinds,
+def _hbm_eval(y, mode, p, zt, yp, s_x, omega_ref, eta, E, ED, P, D, E2, Sm, Sp, W, kinds,
               offsets, pars, M, C, K, Fhat, L2, L1, L0, cell):
     """The corrector's equations at y and their Jacobian (see :func:`newton_hbm`), with
     [dR/dX | dR/dp] (m x m+1) and the force-rate samples fv."""
@@ -103,7 +103,7 @@ def _hbm_eval(y, mode, p, zt, yp, s_x, omega_ref, eta, E, ED, P, D, E2, Rm, Rp, 
     if mode == 1:
         p = y[m]
     X = np.ascontiguousarray(y[:m]).reshape(H, n)
-    R, J, Jw, fu, fv = hbm._aft(X, p * omega_ref / eta, E, ED, P, D, E2, Rm, Rp, W, kinds,
+    R, J, Jw, fu, fv = hbm._aft(X, p * omega_ref / eta, E, ED, P, D, E2, Sm, Sp, W, kinds,
                                 offsets, pars, M, C, K, Fhat, L2, L1, L0, cell, True)
     Jf = np.empty((m, m + 1))
     Jf[:, :m] = J
@@ -121,9 +121,9 @@ def _hbm_eval(y, mode, p, zt, yp, s_x, omega_ref, eta, E, ED, P, D, E2, Rm, Rp, 
 
 @njit(cache=True, nogil=True)
 def _newton_hbm(y0, s_x, s_r, tol_r, tol_x, max_iter, max_halvings, mode, p, zt, yp,
-                omega_ref, eta, E, ED, P, D, E2, Rm, Rp, W, kinds, offsets, pars, M, C, K, Fhat,
+                omega_ref, eta, E, ED, P, D, E2, Sm, Sp, W, kinds, offsets, pars, M, C, K, Fhat,
                 L2, L1, L0, cell):
-    args = (omega_ref, eta, E, ED, P, D, E2, Rm, Rp, W, kinds, offsets, pars, M, C, K, Fhat, L2,
+    args = (omega_ref, eta, E, ED, P, D, E2, Sm, Sp, W, kinds, offsets, pars, M, C, K, Fhat, L2,
             L1, L0, cell)
     y = y0.copy()
     R, J, Jf, fu, fv = _hbm_eval(y, mode, p, zt, yp, s_x, *args)
@@ -188,7 +188,7 @@ def newton_hbm(sys, basis, Fhat, y0, s_x, s_r, p=None, zt=None, yp=None, tol_r=1
         np.ascontiguousarray(y0, dtype=float), np.ascontiguousarray(s_x, dtype=float),
         np.ascontiguousarray(s_r, dtype=float), float(tol_r), float(tol_x), int(max_iter),
         int(max_halvings), mode, pv, zt, yp, float(sys.omega_ref), float(basis.eta),
-        basis.E, basis.ED, basis.P, basis.D, basis.E2, basis.Rm, basis.Rp, sys.W, sys.kinds,
+        basis.E, basis.ED, basis.P, basis.D, basis.E2, basis.Sm, basis.Sp, sys.W, sys.kinds,
         sys.offsets, sys.pars,
         sys.M, sys.C, sys.K, np.ascontiguousarray(Fhat, dtype=float), L2, L1, L0,
         basis.quadrature == "cell")

@@ -409,12 +409,12 @@ def test_hill_refuses_a_singular_mass_matrix():
 def test_gram_blocks_are_the_dft_products(nmax, nt):
     """The Jacobian blocks G(c) = P diag(c) E filled from 2 N_max harmonics of c (hbm._gram)
     equal the matrix products, down to the smallest N_t the basis accepts (4 N_max + 1); the
-    one-sample rotations R_-+1 reproduce E shifted by one sample."""
+    one-sample rotations S_-+1 reproduce E shifted by one sample."""
     basis = hbm.HarmonicBasis(nmax, 1, nt=nt)
     rng = np.random.default_rng(nmax * 1000 + nt)
     for c in (rng.standard_normal(nt), np.where(rng.random(nt) < 0.3, 1e3, 0.0)):
         G = hbm._gram(c, basis.E2, basis.H)
         ref = basis.P @ (c[:, None] * basis.E)
         assert np.max(np.abs(G - ref)) < 1e-13 * np.max(np.abs(c)) * nt ** 0.5
-    assert np.max(np.abs(basis.E @ basis.Rm - np.roll(basis.E, 1, axis=0))) < 1e-12
-    assert np.max(np.abs(basis.E @ basis.Rp - np.roll(basis.E, -1, axis=0))) < 1e-12
+    assert np.max(np.abs(basis.E @ basis.Sm - np.roll(basis.E, 1, axis=0))) < 1e-12
+    assert np.max(np.abs(basis.E @ basis.Sp - np.roll(basis.E, -1, axis=0))) < 1e-12
