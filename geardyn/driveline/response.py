@@ -42,7 +42,7 @@ from ..engine import lyapunov as lyap
 from ..engine import rk
 from ..engine.continuation import solve_and_continue
 from ..engine.forces import KIND_GEAR
-from ..engine.shooting import TANGENT_FACTOR, return_residual
+from ..engine.shooting import ORBIT_RESIDUAL, TANGENT_FACTOR, nearest_orbit, return_residual
 from ..engine.starts import initial_state
 from ..engine.steady import SteadyResult, settle, steady_options
 from ..engine.system import System
@@ -86,19 +86,28 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
 
     ``verify=True`` adds ``return_residual``: at every point the shooting check
     :func:`geardyn.engine.shooting.return_residual` (one base period integrated by
-    geardyn.engine.rk from the HBM state; a few ms per point). Hill's ``stable`` is a statement
-    about the truncated HBM system: an HBM point whose time integration does not come back
-    to it (residual far above the truncation level of its no-impact neighbours) is not an
-    orbit of the equations, stable or not. No threshold is applied; the number is reported.
+    geardyn.engine.rk from the HBM state; a few ms per point), and ``orbit``: False where
+    it exceeds :data:`geardyn.engine.shooting.ORBIT_RESIDUAL` (0.03; its calibration is in
+    its docstring and docs/model.md, section 19). Hill's ``stable`` is a statement about
+    the truncated HBM system: a point that is not an orbit of the equations is no motion,
+    stable or not. ``verify="nearest"`` also runs Newton-shooting from every point
+    (:func:`geardyn.engine.shooting.nearest_orbit`; ~0.1-1 s per point): ``orbit_distance``
+    (mm), the largest difference in delta_4 max/mean/min between the point and the true
+    orbit it converges to (NaN where none is found).
     """
     if not isinstance(params, Parameters):
         raise TypeError("params: expected geardyn.Parameters (see geardyn.paper_parameters())")
     sys = Driveline(params).system()
     br = solve_and_continue(sys, wbar_start, wbar_end, nmax=nmax, eta=eta,
                             stability=stability, **options)
+    if verify not in (False, True, "nearest"):
+        raise ValueError(f"verify: False, True or 'nearest', got {verify!r}")
     df = branch_table(br, params.b)
     if verify:
         df["return_residual"] = [return_residual(br, i) for i in range(len(br))]
+        df["orbit"] = df["return_residual"] <= ORBIT_RESIDUAL
+    if verify == "nearest":
+        df["orbit_distance"] = [1e3 * nearest_orbit(br, i, "d4")[1] for i in range(len(br))]
     df.attrs["settings"] = dict(nmax=nmax, eta=eta, wbar_start=wbar_start, wbar_end=wbar_end,
                                 verify=verify,
                                 params=params.as_dict(), **{k: v for k, v in options.items()

@@ -315,6 +315,19 @@ def _orbit_multipliers(it, w, y, m, h, mu, mu0, accurate_multipliers):
 
 
 # ----------------------------------------------------------------- the HBM shooting check
+ORBIT_RESIDUAL = 0.03
+"""Above this one-period return residual an HBM point is labelled "not an orbit".
+
+Calibrated on the driveline (Case IV, zeta = 0.013, harmonics up to 3, 6 and 12 omega,
+0.80 - 1.05, every point checked by Newton-shooting from its state): below 0.03 the
+shooting converged (84 % of the points; the others ran out of iterations) to an orbit whose
+delta_4 max/mean/min lie within 6e-5 mm (0.1 % of b/2) of the HBM point's; above it the
+nearest orbit, where one was found at all (36 %), differed by up to 0.1 mm - twice b/2 -
+and above 0.1 it was mostly not found. With few harmonics (3 omega) the truncation error
+alone reaches 0.1 - 0.3 on the drive flank: such points are labelled "not an orbit" too,
+correctly - they are not the orbit to within 3 % of the state scale."""
+
+
 def return_residual(branch, i, tol=1e-8, system=None) -> float:
     """Shooting check of point i of an HBM branch (:class:`~geardyn.engine.continuation.Branch`):
     RMS of (y(T_b) - y(0)) / rk.state_scale, y integrated over one base period T_b by
@@ -338,3 +351,32 @@ def return_residual(branch, i, tol=1e-8, system=None) -> float:
     if not r.success:
         return float("nan")
     return float(np.sqrt(np.mean(((r.y[:y0.size] - y0) / rk.state_scale(system, w)) ** 2)))
+
+
+def nearest_orbit(branch, i, output, tol=1e-8, max_iter=10, system=None):
+    """The true periodic orbit nearest to HBM point i: Newton-shooting (:func:`periodic_orbit`
+    over the point's base period) started from its state, and the distance of the two in
+    an output's statistics: ``(orbit, distance)`` with distance = max over (max, mean,
+    min) of |orbit - HBM| (system units, e.g. metres for delta_4); (orbit, NaN) when the
+    shooting does not converge."""
+    if system is None:
+        if branch.param_name != "wbar":
+            raise ValueError(f"system: this branch runs in {branch.param_name!r}; pass the "
+                             f"System at {branch.param_name} = {branch.lam[i]!r}")
+        system = branch.system
+    w = branch.w[i]
+    m = int(branch.basis.eta)
+    it = rk.Integrator(system, tol=tol, tangent_factor=TANGENT_FACTOR)
+    orb = periodic_orbit(system, w, branch.state(i), n_periods=m, integrator=it,
+                         max_iter=max_iter, max_relax=0, accurate_multipliers=False)
+    if not orb.converged:
+        return orb, float("nan")
+    rows = it.output_rows([output])
+    r = it.run(w, 0.0, 2 * np.pi * m / w, orb.y0, out_rows=rows)
+    if not r.success:
+        return orb, float("nan")
+    T = 2 * np.pi * m / w
+    mine = np.array([r.out_max[0], r.out_int[0] / T, r.out_min[0]])
+    x = branch.time(i, output)
+    hbm = np.array([x.max(), branch.X[i][0] @ branch.system.output(output), x.min()])
+    return orb, float(np.max(np.abs(mine - hbm)))
