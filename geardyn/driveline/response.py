@@ -104,14 +104,23 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
         raise ValueError(f"verify: False, True or 'nearest', got {verify!r}")
     df = branch_table(br, params.b)
     if verify:
-        df["return_residual"] = [return_residual(br, i) for i in range(len(br))]
-        df["orbit"] = df["return_residual"] <= ORBIT_RESIDUAL
-    if verify == "nearest":
-        df["orbit_distance"] = [1e3 * nearest_orbit(br, i, "d4")[1] for i in range(len(br))]
+        check_orbits(df, nearest=verify == "nearest")
     df.attrs["settings"] = dict(nmax=nmax, eta=eta, wbar_start=wbar_start, wbar_end=wbar_end,
                                 verify=verify,
                                 params=params.as_dict(), **{k: v for k, v in options.items()
                                                             if k != "progress"})
+    return df
+
+
+def check_orbits(df, nearest=False):
+    """Add the shooting check of :func:`hbm_response` (``verify``) to a response table, in
+    place: ``return_residual`` and ``orbit`` at every point, with ``nearest`` also
+    ``orbit_distance`` (mm). Returns ``df``."""
+    br = df.attrs["branch"]
+    df["return_residual"] = [return_residual(br, i) for i in range(len(br))]
+    df["orbit"] = df["return_residual"] <= ORBIT_RESIDUAL
+    if nearest:
+        df["orbit_distance"] = [1e3 * nearest_orbit(br, i, "d4")[1] for i in range(len(br))]
     return df
 
 
