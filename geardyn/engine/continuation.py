@@ -444,13 +444,15 @@ class Tracer:
         self._Z = np.empty((64, self.s.size))  # scaled points [X, p] / s, grown as traced
         self._nz = 0
 
-    def run(self, X0, p_start, p_end) -> Branch:
-        """Trace from (X0, p_start) towards p_end; the finished :class:`Branch`."""
+    def run(self, X0, p_start, p_end, t_start=None) -> Branch:
+        """Trace from (X0, p_start) towards p_end; the finished :class:`Branch`.
+        ``t_start`` (scaled, length m + 1): the direction the first tangent is oriented
+        along (default: increasing p towards p_end), e.g. away from a branch point."""
         workers = self.opt.hill_workers
         self.pool = ThreadPoolExecutor(workers) if self.stability and workers else None
         t0 = time.perf_counter()
         try:
-            if self._start(X0, p_start, p_end):
+            if self._start(X0, p_start, p_end, t_start):
                 self._loop(p_start, p_end)
             self._collect_hill()
             flag_points(self.br)
@@ -461,7 +463,7 @@ class Tracer:
         return self.br
 
     # -- the first point
-    def _start(self, X0, p_start, p_end):
+    def _start(self, X0, p_start, p_end, t_start=None):
         prob, br, opt, m, s = self.prob, self.br, self.opt, self.m, self.s
         self.direction = 1.0 if p_end > p_start else -1.0
         y = np.concatenate([X0.reshape(-1), [p_start]])
@@ -478,6 +480,8 @@ class Tracer:
         self.y = np.concatenate([res.y, [p_start]])
         t_prev = np.zeros(m + 1)
         t_prev[-1] = self.direction
+        if t_start is not None:
+            t_prev = np.asarray(t_start, float) / np.linalg.norm(t_start)
         self.tan, self.orientation = self._tangent(res.J, t_prev)
         self._record(self.y, self.tan, res.iterations, res.extra, res.J)
         return True

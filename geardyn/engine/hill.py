@@ -213,3 +213,29 @@ def is_stable(exponents, w, eta, tol_re=TOL_RE):
     """Every exponent has Re lambda < tol_re W; False when any is NaN (Hill failed)."""
     re = np.asarray(exponents).real
     return bool(np.all(np.isfinite(re)) and np.max(re) < tol_re * w / eta)
+
+
+def critical_eigenpair(sys, basis, w, J, fv, target=-1.0):
+    """Hill's eigenpair whose Floquet multiplier (over the base period) lies nearest to
+    ``target`` (-1: a period doubling, +1: a fold or branch point), from a dense eigen-
+    decomposition of the companion matrix (numpy; meant for one located point, not for
+    every point of a branch). Returns ``(exponent, Y)`` with Y (H x n, complex) the
+    eigenvector's harmonics in the basis' layout: the perturbation is
+    Re[e^{lambda t} sum_h Y_h phi_h(W t)], phi_h = 1, cos k W t, sin k W t."""
+    n, H = sys.n, basis.H
+    m = n * H
+    lin = hbm.linear_blocks(sys, basis)
+    Wb = w / basis.eta
+    D1 = 2.0 * Wb * lin.DM + lin.IC
+    fv = np.asarray(fv, float)
+    for e in range(sys.n_el):
+        if np.any(fv[e] != 0.0):
+            G = basis.P @ (fv[e][:, None] * basis.E)
+            D1 = D1 + np.einsum("hk,ij->hjki", G, np.outer(sys.W[e], sys.W[e])).reshape(m, m)
+    Minv = np.kron(np.eye(H), lin.Minv)
+    A = np.block([[np.zeros((m, m)), np.eye(m)], [-Minv @ J, -Minv @ D1]])
+    lam, V = np.linalg.eig(A)
+    mu = np.exp(lam * 2 * np.pi * basis.eta / w)
+    j = int(np.argmin(np.abs(mu - target)))
+    Y = V[:m, j].reshape(H, n)
+    return lam[j], Y / np.max(np.abs(Y))
