@@ -545,6 +545,37 @@ def ns_impact_scan(df: pd.DataFrame, side: str, ratios=None, n: int = 8,
     return high
 
 
+def locate_ns_threshold(df: pd.DataFrame, bracket, xtol: float = 0.01,
+                        params: Parameters | None = None, **ns_options) -> dict:
+    """The NS no-impact threshold inside a bracket of :func:`ns_impact_scan`, by bisection:
+    at the middle of (last impacting ratio, next non-impacting ratio) NS is started from
+    the high-branch state (:func:`cross_check`'s "high" start) and the bracket end of the
+    same regime kind moves there, until its width is at most ``xtol``. Returns ``ratio``
+    (the middle of the final bracket), ``bracket``, ``evaluations``, and the rows of the
+    evaluations. A motion impacts when its regime over the recorded periods is not "none",
+    settled or not (as the scan counts it)."""
+    a, b = bracket
+    if a is None or b is None:
+        raise ValueError(f"bracket: both ends needed, got {bracket!r}")
+    xtol = float(xtol)
+    if not (xtol > 0 and np.isfinite(xtol)):
+        raise ValueError(f"xtol: must be a positive number, got {xtol!r}")
+    impacting_end, clean_end = float(a), float(b)
+    rows = []
+    while abs(clean_end - impacting_end) > xtol:
+        mid = 0.5 * (impacting_end + clean_end)
+        cc = cross_check(df, ratios=[mid], params=params, **ns_options)
+        high = cc[cc["start"] == "high"] if (cc["start"] == "high").any() else cc
+        row = high.iloc[-1]
+        rows.append(row.to_dict())
+        if row["ns_regime"] != "none":
+            impacting_end = mid
+        else:
+            clean_end = mid
+    lo, hi = sorted((impacting_end, clean_end))
+    return dict(ratio=0.5 * (lo + hi), bracket=(lo, hi), evaluations=len(rows), rows=rows)
+
+
 def _labels(n):
     if n == 1:
         return ["only"]

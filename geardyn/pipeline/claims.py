@@ -175,6 +175,27 @@ class ClaimRecorder:
                                       "error": tb}
         return self.results[claim_id]
 
+    def physical(self, claim_id: str, fn, source: str):
+        """The same claim measured on the true motions instead of the paper's HBM
+        solutions (the time integration, or the true orbits by shooting): ``fn()`` returns
+        the value or ``(value, details)``, judged by the same criterion and shown beside
+        the paper-method value in REPORT.md ("physical"); ``source`` says what it was
+        measured on. Call after :meth:`measure`; an exception is recorded as an error of
+        the physical value only."""
+        self._row(claim_id)
+        res = self.results.setdefault(claim_id, {"id": claim_id, "measured": None,
+                                                 "details": {}, "error": None})
+        try:
+            out = fn()
+            value, details = out if isinstance(out, tuple) and len(out) == 2 \
+                and isinstance(out[1], dict) else (out, {})
+            res["physical"] = {"measured": files.to_jsonable(value), "source": str(source),
+                               "details": files.to_jsonable(details), "error": None}
+        except Exception:  # noqa: BLE001 - recorded, shown in the report
+            res["physical"] = {"measured": None, "source": str(source), "details": {},
+                               "error": traceback.format_exc()}
+        return res["physical"]
+
     def note(self, text: str):
         """A finding in words, shown under "Notes from the notebook runs" in REPORT.md."""
         self.extra.setdefault("notes", []).append(str(text))

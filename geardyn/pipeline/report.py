@@ -51,13 +51,22 @@ def claims_status(out_dir, claims: pd.DataFrame | None = None) -> pd.DataFrame:
             where = f"{run} {data.get('created', '')}" + (" quick" if data.get("quick") else "")
             if (data.get("code_version"), data.get("pipeline_version")) != version:
                 where += " (stale: code changed since)"
+        phys = (res or {}).get("physical")
+        if phys is None:
+            phys_text, phys_status = "not measured", "not run"
+        elif phys.get("error"):
+            phys_text, phys_status = f"error ({phys['source']})", "error"
+        else:
+            phys_status = status_of(row, {"measured": phys["measured"], "error": None})
+            phys_text = f"{format_value(phys['measured'])} ({phys['source']})"
         rows.append({"id": row["id"], "figure": row["figure"], "claim": row["claim"],
                      "paper": row["paper_value"] + (f" {row['unit']}" if row["unit"] not in
                                                     ("", "-") and _is_number(row["paper_value"])
                                                     else ""),
                      "criterion": row["criterion"],
                      "measured": format_value(res["measured"]) if res else "—",
-                     "status": st, "measured_in": where, "run": run,
+                     "status": st, "physical": phys_text, "physical_status": phys_status,
+                     "measured_in": where, "run": run,
                      "error": (res or {}).get("error")})
     return pd.DataFrame(rows)
 
@@ -178,14 +187,20 @@ def write_report(out_dir, runs: list[dict] | None = None) -> Path:
             L += ["", f"**{r['run']} failed:**", "", "```", str(r.get("error", ""))[-3000:],
                   "```"]
         L.append("")
-    L += ["## Claims", "", "| id | figure | claim | paper | criterion | measured | status | "
-          "measured in |", "|---|---|---|---|---|---|---|---|"]
+    L += ["## Claims", "", "*measured* and *status*: the paper's method (HBM, Hill) as the paper "
+          "states it; *physical*: the same claim on the true motions - the time integration "
+          "(NS) or the true periodic orbits (shooting) - where geardyn measures it, judged by "
+          "the same criterion.", "",
+          "| id | figure | claim | paper | criterion | measured | status | physical | "
+          "physical status | measured in |", "|---|---|---|---|---|---|---|---|---|---|"]
     badge = {"reproduced": "✅ reproduced", "not reproduced": "❌ not reproduced",
              "not run": "⏸ not run", "error": "⚠️ error"}
+    pbadge = dict(badge, **{"not run": "—"})
     for _, r in st.iterrows():
         L.append("| " + " | ".join(md_escape(v) for v in (
             r["id"], r["figure"], r["claim"], r["paper"], r["criterion"], r["measured"],
-            badge[r["status"]], r["measured_in"])) + " |")
+            badge[r["status"]], r["physical"], pbadge[r["physical_status"]],
+            r["measured_in"])) + " |")
     errs = st[st["status"] == "error"]
     for _, r in errs.iterrows():
         if r["error"]:
