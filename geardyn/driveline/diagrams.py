@@ -40,6 +40,7 @@ from ..engine.continuation import solve_and_continue
 from ..engine.curves import (bases, check_range, count_solutions, is_stable, output_stats,
                              parameter_diagram, polylines, same, solve_layout)
 from ..engine.newton import solve_fixed
+from . import impacts as _impacts
 from .measures import REGIME_TOL, classify_regime
 from .model import Driveline
 from .parameters import Parameters
@@ -49,7 +50,7 @@ PARAMETERS = ("T_Du", "zeta", "k_C4", "I_f", "I_ou")
 SIDES = ("above", "below")
 
 COLUMNS = ("ratio", "d4_max", "d4_mean", "d4_min", "stable", "regime", "branch", "curve",
-           "fold", "value", "leg", "newton_iterations", "bifurcation")
+           "fold", "value", "leg", "newton_iterations", "bifurcation") + _impacts.COLUMNS
 
 
 # ----------------------------------------------------------------------------- inputs
@@ -140,7 +141,10 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
     Returns a DataFrame in curve order: ``ratio, d4_max, d4_mean, d4_min`` (mm),
     ``stable`` (Hill), ``regime``, ``branch`` (one polyline), ``curve`` (connected curve),
     ``fold`` (the tangent turns in ratio here), ``value`` (the parameter), ``leg``,
-    ``newton_iterations``, ``bifurcation`` ("pd", "bp", "ns" or ""). ``df.attrs``:
+    ``newton_iterations``, ``bifurcation`` ("pd", "bp", "ns" or ""), and the impact and
+    energy measures of every point (:mod:`geardyn.driveline.impacts`: ``impacts_drive``,
+    ``impacts_coast``, ``impact_energy``, ``rattle_power``, ..., ``energy_residual``;
+    :func:`diagram_measures`). ``df.attrs``:
     ``parameter, nominal, wbar, nmax, eta, ratio_range, b``, ``starts`` (ratio, crossing,
     d4 stats, stability, curve and note of each start), ``curves`` (legs with stop
     reasons; complete = left the range at both ends; covered = a failed end lies on
@@ -197,6 +201,10 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
         "newton_iterations": d["newton_iterations"].to_numpy(int),
         "bifurcation": d["bifurcation"].to_numpy(object)}, columns=list(COLUMNS))
     a = d.attrs
+    meas = diagram_measures(params, parameter, df["ratio"].to_numpy(float), a["harmonics"],
+                            wbar, nmax, eta, nt)
+    for k in _impacts.COLUMNS:
+        df[k] = meas[k]
     start_info = []
     for (r, s), info in zip(ok, a["starts"]):
         info = {k: v for k, v in info.items() if k not in ("max", "mean", "min", "p")}
@@ -217,6 +225,19 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
         frequency_branches=freq_branches, params=params, seconds=time.perf_counter() - t0,
         options={k: v for k, v in options.items() if k != "progress"})
     return df
+
+
+def diagram_measures(params, parameter, ratios, harmonics, wbar, nmax, eta, nt=None) -> dict:
+    """The impact and energy columns (:mod:`geardyn.driveline.impacts`) of the rows of a
+    diagram: harmonics (rows x H x n, (nmax, eta) layout) at ``ratios``, each in the
+    System of its ratio (its own m_eq and damping)."""
+    full = bases(nmax, eta, nt)[1]
+    rows = []
+    for r, X in zip(ratios, harmonics):
+        dl = Driveline(parameters_at(params, parameter, r))
+        rows.append(_impacts.full_layout_measures(dl.system(), full, X, wbar * dl.omega_n,
+                                                  dl.params.b, dl.mesh_mass))
+    return {k: np.array([row[k] for row in rows], float) for k in _impacts.COLUMNS}
 
 
 # ----------------------------------------------------------------------- read-outs

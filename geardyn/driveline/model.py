@@ -33,6 +33,9 @@ from ..engine.system import make_system
 from .parameters import Parameters
 
 Q_NAMES = ("delta_1", "theta_h-theta_i", "rho_u", "rho_e", "theta_o-theta_v")
+# the nonlinear elements of Driveline.system(), in order: the clutch damper (on delta_1),
+# the unloaded (rattling) mesh (rho_u = delta_4) and the engaged mesh (rho_e)
+ELEMENT_NAMES = ("clutch", "mesh_u", "mesh_e")
 
 
 def clutch_pars(params: Parameters):
@@ -94,6 +97,25 @@ class Driveline:
     @property
     def omega_n(self) -> float:
         return self.params.omega_n
+
+    @property
+    def mesh_mass(self) -> float:
+        """The equivalent mass m_eq (kg) of the unloaded gear pair, from Eqs. (1c)-(1d).
+
+        The mesh force F_gu(rho_u) of the unloaded pair acts on the input shaft through
+        -R_iu F_gu (Eq. 1c, inertia I_ie) and on the unloaded gear through -R_ou F_gu
+        (Eq. 1d, inertia I_ou), so its relative coordinate rho_u = R_iu theta_i +
+        R_ou theta_ou (= delta_4, Eq. 8) accelerates as
+
+            rho_u'' = -(R_iu^2 / I_ie + R_ou^2 / I_ou) F_gu + (the other torques),
+
+        i.e. like a mass m_eq = (R_iu^2 / I_ie + R_ou^2 / I_ou)^-1 on the mesh spring. The
+        kinetic energy of the relative motion at a contact entry is 1/2 m_eq delta_4'^2
+        (the vibro-impact energy of :func:`geardyn.driveline.measures.impacts`). Case IV:
+        0.346 kg (the free gear's own R_ou^2/I_ou dominates: I_ou/R_ou^2 = 0.413 kg).
+        """
+        p = self.params
+        return 1.0 / (p.R_iu ** 2 / p.I_ie + p.R_ou ** 2 / p.I_ou)
 
     def engine_torque(self, t, omega):
         """T_E(t) of Eq. (9) (docs/model.md, section 6) at excitation (firing) frequency omega."""

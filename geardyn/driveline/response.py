@@ -46,17 +46,20 @@ from ..engine.shooting import TANGENT_FACTOR, return_residual
 from ..engine.starts import initial_state
 from ..engine.steady import SteadyResult, settle, steady_options
 from ..engine.system import System
+from . import impacts as _impacts
 from .measures import classify_regime
 from .model import Driveline
 from .parameters import Parameters
 
 COLUMNS = ("wbar", "d4_max", "d4_mean", "d4_min", "regime", "stable", "newton_iterations",
-           "fold", "bifurcation")
+           "fold", "bifurcation") + _impacts.COLUMNS
 
 
 # ------------------------------------------------------------------------------- HBM
-def branch_table(br, b, param_col="wbar", n_samples=1024):
-    """DataFrame of a :class:`~geardyn.engine.continuation.Branch` (delta_4 in mm)."""
+def branch_table(br, b, param_col="wbar", n_samples=1024, measures=True):
+    """DataFrame of a :class:`~geardyn.engine.continuation.Branch` (delta_4 in mm), with
+    the impact and energy columns of :mod:`geardyn.driveline.impacts` (NaN with
+    ``measures=False``)."""
     st = br.stats("d4", n_samples) * 1e3 if len(br) else np.zeros((0, 3))
     df = pd.DataFrame({
         param_col: np.asarray(br.lam, float),
@@ -67,6 +70,10 @@ def branch_table(br, b, param_col="wbar", n_samples=1024):
         "fold": np.asarray(br.fold, bool) if br.fold else np.zeros(len(br), bool),
         "bifurcation": list(br.bifurcation) if br.bifurcation else [""] * len(br),
     })
+    m = (_impacts.branch_measures(br, b) if measures and len(br)
+         else {k: np.full(len(br), np.nan) for k in _impacts.COLUMNS})
+    for k in _impacts.COLUMNS:
+        df[k] = m[k]
     df.attrs["branch"] = br
     df.attrs["completed"] = br.completed
     df.attrs["stop_reason"] = br.stop_reason
@@ -75,11 +82,16 @@ def branch_table(br, b, param_col="wbar", n_samples=1024):
 
 
 def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability=True,
-                 verify=False, **options):
+                 verify=False, measures=True, **options):
     """HBM branch of the driveline from w_bar_start to w_bar_end: DataFrame (branch order).
 
     Columns ``wbar, d4_max, d4_mean, d4_min`` (mm), ``regime``, ``stable``,
-    ``newton_iterations``, ``fold``, ``bifurcation`` ("pd", "bp", "ns" or ""). The Branch
+    ``newton_iterations``, ``fold``, ``bifurcation`` ("pd", "bp", "ns" or ""), and the
+    impact and energy measures of every point (:mod:`geardyn.driveline.impacts`:
+    ``impacts_drive, impacts_coast`` per period, ``impact_energy`` J per period,
+    ``rattle_power`` W, ``impact_speed_max`` m/s, ``energy_input``,
+    ``dissipated_damping/clutch/mesh`` J per period, ``energy_residual``; NaN with
+    ``measures=False``). The Branch
     (harmonics, ``time(i, "d4")``) is in ``df.attrs["branch"]``; ``df.attrs["completed"]`` is
     False, with ``df.attrs["stop_reason"]``, if the range was not covered (every attr:
     docs/architecture.md, "DataFrame attrs").
@@ -96,7 +108,7 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
     sys = Driveline(params).system()
     br = solve_and_continue(sys, wbar_start, wbar_end, nmax=nmax, eta=eta,
                             stability=stability, **options)
-    df = branch_table(br, params.b)
+    df = branch_table(br, params.b, measures=measures)
     if verify:
         df["return_residual"] = [return_residual(br, i) for i in range(len(br))]
     df.attrs["settings"] = dict(nmax=nmax, eta=eta, wbar_start=wbar_start, wbar_end=wbar_end,
@@ -315,10 +327,15 @@ def _strobe_period(strobe, s, tol, max_m=4, repeats=3):
 
 
 # ---------------------------------------------------------------- steady state
-def _row(wbar, res: SteadyResult, b, seconds):
-    """One row of :func:`simulate_sweep` from a :class:`~geardyn.engine.steady.SteadyResult`."""
+def _row(wbar, res: SteadyResult, b, seconds, system=None):
+    """One row of :func:`simulate_sweep` from a :class:`~geardyn.engine.steady.SteadyResult`
+    (the impact and energy columns from its dense samples, NaN without them)."""
     d4min, d4max, d4mean = res.output_stats()
     regime = classify_regime(d4min, b) if (b is not None and np.isfinite(d4min)) else None
+    meas = dict(_impacts.NAN_ROW)
+    if res.samples is not None and system is not None and b is not None:
+        meas = _impacts.ns_measures(system, wbar * system.omega_ref, res.samples,
+                                    len(res.stats), b)
     return dict(wbar=wbar, d4_max=d4max * 1e3, d4_mean=d4mean * 1e3, d4_min=d4min * 1e3,
                 regime=regime, periods=res.periods, converged=bool(res.converged),
                 multiplicity=int(res.multiplicity), seconds=seconds,
@@ -327,7 +344,7 @@ def _row(wbar, res: SteadyResult, b, seconds):
                 motion_period=int(res.motion_period), lyapunov=res.lyapunov.value,
                 lyapunov_stderr=res.lyapunov.stderr, lyapunov_periods=res.lyapunov.periods,
                 recorded=len(res.stats), steps=res.steps, rejected=res.rejected,
-                message=res.message, state=res.y.copy())
+                message=res.message, state=res.y.copy(), **meas)
 
 
 def steady_state(params, wbar, x0=None, **options) -> dict:
@@ -338,15 +355,25 @@ def steady_state(params, wbar, x0=None, **options) -> dict:
     if b is None:
         b = _gear_backlash(system)
     wbar = _check_wbar(wbar)
-    opt = steady_options(options)
+    opt = steady_options(_with_dense(options, b))
     w = wbar * system.omega_ref
     it = rk.Integrator(system, tol=opt.tol, tangent_factor=TANGENT_FACTOR)
     y = initial_state(system, w, x0)
     t0 = time.perf_counter()
     res = settle(it, w, y, None, opt, it.output_rows(["d4"]), _d4_scale(system))
-    row = _row(wbar, res, b, time.perf_counter() - t0)
+    row = _row(wbar, res, b, time.perf_counter() - t0, system)
     row["orbit"] = res.orbit
     return row
+
+
+def _with_dense(options, b):
+    """The steady-state options with the dense samples the impact measures need
+    (:data:`geardyn.driveline.impacts.IMPACT_SAMPLES` per period) unless given, when the
+    system has a mesh on d4 (``b`` known)."""
+    options = dict(options)
+    if b is not None:
+        options.setdefault("dense_samples", _impacts.IMPACT_SAMPLES)
+    return options
 
 
 def _d4_scale(system):
@@ -384,7 +411,11 @@ def simulate_sweep(params, wbar, direction="up", x0=None, progress=True, **optio
     largest Lyapunov exponent, 1/s; NaN with ``lyapunov=False``), ``lyapunov_stderr``
     (1/s; 0 when it comes from the Floquet multipliers), ``lyapunov_periods`` (periods it
     was estimated over; :mod:`geardyn.engine.lyapunov`), steps, rejected, message, state
-    (Poincaré state [q, q'] at phase 0 that ends the frequency and starts the next).
+    (Poincaré state [q, q'] at phase 0 that ends the frequency and starts the next), and
+    the impact and energy measures over the recorded periods
+    (:mod:`geardyn.driveline.impacts`, from the integration's dense output on
+    ``dense_samples`` = :data:`~geardyn.driveline.impacts.IMPACT_SAMPLES` per period, an
+    option like the others; 0 switches them off, NaN).
     ``df.attrs``: ``final_state`` (list), ``direction``,
     ``options`` (docs/architecture.md, "DataFrame attrs").
     """
@@ -397,7 +428,7 @@ def simulate_sweep(params, wbar, direction="up", x0=None, progress=True, **optio
     if wb.size == 0 or not np.all(np.isfinite(wb)) or np.any(wb <= 0):
         raise ValueError("wbar: frequencies must be a non-empty list of positive numbers")
     wb = np.sort(wb) if direction == "up" else np.sort(wb)[::-1]
-    opt = steady_options(options)
+    opt = steady_options(_with_dense(options, b))
     it = rk.Integrator(system, tol=opt.tol, tangent_factor=TANGENT_FACTOR)
     rows_c = it.output_rows(["d4"])
     d4s = _d4_scale(system)
@@ -413,7 +444,7 @@ def simulate_sweep(params, wbar, direction="up", x0=None, progress=True, **optio
             t0 = time.perf_counter()
             w = wbar_i * system.omega_ref
             res = settle(it, w, y, h, opt, rows_c, d4s)
-            rows.append(_row(float(wbar_i), res, b, time.perf_counter() - t0))
+            rows.append(_row(float(wbar_i), res, b, time.perf_counter() - t0, system))
             y, h = res.y, res.h
             if bar is not None:
                 bar.update(1)

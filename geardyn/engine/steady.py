@@ -33,7 +33,10 @@ count, not a clock) is held within ``shooting_budget`` x the integration work pl
 
 The recorded statistics (min, max, mean of output 0; for the driveline delta_4) are taken
 over the last m*ceil(record_periods/m) integrated periods (max/min located on the dense
-interpolant, the mean integrated exactly); ``max_multiplier`` is the largest Floquet
+interpolant, the mean integrated exactly); with ``dense_samples`` > 0 the state on that
+many uniform samples per period over the same recorded periods is kept too
+(``SteadyResult.samples``, taken by dense output while the periods are integrated: no
+period is integrated twice); ``max_multiplier`` is the largest Floquet
 multiplier modulus of the accepted orbit. A response that does not become periodic
 (impacting responses can be chaotic) is stopped, after at least ``irregular_min``
 periods, once the output max/mean/min of two successive windows of ``irregular_window``
@@ -94,6 +97,8 @@ class SteadyOptions:
     lyapunov_start: int = 50        # ... carrying the tangent from this period on
     lyapunov_rtol: float = 0.25     # its convergence test: stderr <= max(atol, rtol |lambda T|)
     lyapunov_atol: float = 0.01     # (per excitation period)
+    dense_samples: int = 0          # > 0: keep the state on this many uniform samples per
+    #                                 period over the recorded periods (SteadyResult.samples)
 
     def __post_init__(self):
         if self.ss_tol is None:
@@ -109,7 +114,7 @@ class SteadyOptions:
             v = getattr(self, name)
             if int(v) != v or v < 1:
                 raise ValueError(f"{name}: must be a positive integer, got {v!r}")
-        for name in ("newton_max_attempts", "lyapunov_start"):
+        for name in ("newton_max_attempts", "lyapunov_start", "dense_samples"):
             v = getattr(self, name)
             if isinstance(v, bool) or int(v) != v or v < 0:
                 raise ValueError(f"{name}: must be a non-negative integer, got {v!r}")
@@ -146,6 +151,8 @@ class SteadyResult:
     lyapunov: lyap.LyapunovEstimate = lyap.NOT_COMPUTED   # largest Lyapunov exponent
     motion: str = "not settled"     # periodic / quasi-periodic / chaotic / not settled
     motion_period: int = 0          # period of a periodic motion (excitation periods)
+    samples: np.ndarray | None = None   # dense_samples > 0: [x, x'] on the recorded periods,
+    #                                     uniform, both ends ((len(stats) spp + 1) x 2n)
 
     @property
     def max_multiplier(self) -> float:
@@ -199,11 +206,19 @@ class _Settler:
         self.lyap = lyap.LyapunovAccumulator(self.T, opt.lyapunov_rtol, opt.lyapunov_atol,
                                              min_periods=max(lyap.BATCHES, 50))
         self.v = lyap.unit_tangent(self.s)     # the tangent vector (carried when estimating)
+        # dense samples of the periods that may end up recorded (at most 2 irregular windows)
+        spp = opt.dense_samples
+        self.t_dense = np.arange(spp + 1) * (self.T / spp) if spp else None
+        if self.t_dense is not None:
+            self.t_dense[-1] = self.T
+        self.keep_dense = max(2 * opt.irregular_window,
+                              opt.max_multiplicity * int(np.ceil(opt.record_periods)))
 
     def _restart(self):
         self.hist = [self.y.copy()]   # Poincaré states since the last reset (jump)
         self.dhist = []               # dhist[j][m-1] = d_m after period j+1 since reset
         self.stats = []               # per period since reset: (min, max, mean) of output 0
+        self.dense = []               # dense_samples: the last periods' samples since reset
         if hasattr(self, "lyap"):
             self.lyap.reset()         # a jump starts another trajectory
 
@@ -215,7 +230,8 @@ class _Settler:
         tangent = opt.lyapunov and self.orbit is None and self.n_total >= opt.lyapunov_start
         r = it.run(self.w, 0.0, self.T, self.y, h=self.h, out_rows=self.out_rows,
                    tangent=self.v[:, None] if tangent else None,
-                   tangent_factor=lyap.TANGENT_FACTOR if tangent else None)
+                   tangent_factor=lyap.TANGENT_FACTOR if tangent else None,
+                   t_eval=self.t_dense)
         self.integration_work += it.work - w0
         if not r.success:
             return r.message
@@ -232,6 +248,10 @@ class _Settler:
         if len(self.hist) > self.opt.max_multiplicity + 1:
             self.hist.pop(0)
         self.stats.append((r.out_min[0], r.out_max[0], r.out_int[0] / self.T))
+        if self.t_dense is not None:
+            self.dense.append(r.y_eval)
+            if len(self.dense) > self.keep_dense:
+                self.dense.pop(0)
         return None
 
     def _distances(self):
@@ -393,9 +413,14 @@ class _Settler:
         else:
             est = self.lyap.estimate()
         motion, period = lyap.classify_motion(converged, mult, est)
+        samples = None
+        if self.t_dense is not None and stats and len(self.dense) >= len(stats):
+            last = self.dense[-len(stats):]
+            samples = np.concatenate([last[0]] + [d[1:] for d in last[1:]])
         return SteadyResult(converged, self.y, self.h, self.n_total, mult, stats, self.orbit,
                             self.multipliers, self.accelerated, message, self.steps,
-                            self.rejected, self.shooting_seconds, est, motion, period)
+                            self.rejected, self.shooting_seconds, est, motion, period,
+                            samples)
 
 
 def settle(it: rk.Integrator, w, y, h, opt: SteadyOptions, out_rows, out_scale) -> SteadyResult:
