@@ -6,7 +6,8 @@ Three layers, each importing only the ones below it (docs/architecture.md):
   W^T f(W x, W x') = F(t): force laws, HBM residual, Newton, Hill, continuation, starts,
   Runge-Kutta, steady state, shooting, parameter curves;
 * :mod:`geardyn.driveline` - the paper's 6-DOF driveline: parameters and tables, model,
-  measures, frequency responses (HBM and NS), bifurcation diagrams and thresholds;
+  measures (regimes, impacts, vibro-impact energy), frequency responses (HBM and NS),
+  bifurcation diagrams and thresholds, rattle maps on dask.distributed;
 * :mod:`geardyn.pipeline` - the reproduction: claims, report, plotting, tables, cache and
   atomic files (imported on demand, not by ``import geardyn``).
 
@@ -69,9 +70,10 @@ from .engine.system import System, make_system  # noqa: E402
 from .engine.continuation import solve_and_continue, continue_parameter, Branch  # noqa: E402
 from .driveline.response import hbm_response, hbm_sweep, simulate, simulate_sweep  # noqa: E402
 from .driveline.diagrams import bifurcation, thresholds  # noqa: E402
+from .driveline.maps import rattle_map  # noqa: E402
 
 __version__ = "0.1.0"
 __all__ = ["Parameters", "paper_parameters", "load_tables", "Driveline", "System",
            "make_system", "solve_and_continue", "continue_parameter", "Branch",
            "hbm_response", "hbm_sweep", "simulate", "simulate_sweep", "bifurcation",
-           "thresholds"]
+           "thresholds", "rattle_map"]

@@ -91,12 +91,13 @@ SWEEPS = ("up", "down")
 
 # --------------------------------------------------------------------------- inputs
 def grid(spec, name, positive=True) -> np.ndarray:
-    """A grid from ``(lo, hi, n)`` (np.linspace) or the values themselves (sorted)."""
+    """A grid from ``(lo, hi, n)`` (np.linspace, rounded to 12 decimals so that 0.9 is
+    0.9) or the values themselves (sorted)."""
     if isinstance(spec, tuple) and len(spec) == 3 and float(spec[2]).is_integer():
         lo, hi, n = float(spec[0]), float(spec[1]), int(spec[2])
         if n < 1 or not (np.isfinite(lo) and np.isfinite(hi)) or (n > 1 and not hi > lo):
             raise ValueError(f"{name}: (lo, hi, n) needs lo < hi and n >= 1, got {spec!r}")
-        g = np.linspace(lo, hi, n) if n > 1 else np.array([lo])
+        g = np.round(np.linspace(lo, hi, n), 12) if n > 1 else np.array([lo])
     else:
         g = np.unique(np.asarray(spec, dtype=float).ravel())
     if g.size == 0 or not np.all(np.isfinite(g)) or (positive and np.any(g <= 0)):
@@ -159,10 +160,11 @@ def _crossing_starts(traces, g):
 
 
 def frequency_task(params, parameter, ratio, wbar, nmax=6, eta=2, verify=True,
-                   trace_stability=False, **options) -> dict:
+                   trace_stability=False, harmonics=False, **options) -> dict:
     """One HBM column of a map: the solutions at every grid ``wbar`` for ``parameter`` at
     ``ratio`` (module docstring). ``options``: the tracer's (``hill_workers`` defaults to
-    0: one thread per task). Returns plain arrays (cacheable)."""
+    0: one thread per task). Returns plain arrays (cacheable); with ``harmonics`` also
+    ``X`` (n_grid, n_solutions, H, n) in the (nmax, eta) layout, NaN-padded."""
     t0 = time.perf_counter()
     p = parameters_at(params, parameter, ratio) if parameter else params
     dl = Driveline(p)
@@ -191,8 +193,8 @@ def frequency_task(params, parameter, ratio, wbar, nmax=6, eta=2, verify=True,
             if any(curves.same(sys, Xf, s[0]) for s in sols):
                 continue
             sols.append((Xf, br.basis, X))
-        pts = [_point_values(sys, basis, X, gi, p.b, dl.mesh_mass, verify)
-               for _, basis, X in sols]
+        pts = [dict(_point_values(sys, basis, X, gi, p.b, dl.mesh_mass, verify), X=Xf)
+               for Xf, basis, X in sols]
         pts.sort(key=lambda r: r["d4_max"] - r["d4_min"])
         rows.append(pts)
     completed = any(br.completed for br in traces) or (
@@ -203,6 +205,12 @@ def frequency_task(params, parameter, ratio, wbar, nmax=6, eta=2, verify=True,
     if failures:
         reasons.append(f"{failures} crossing(s) where Newton at the grid w_bar failed")
     out = _table(rows, HBM_FLOATS)
+    if harmonics:
+        Xa = np.full(out["regime"].shape + (full.H, sys.n), np.nan)
+        for i, pts in enumerate(rows):
+            for j, r in enumerate(pts):
+                Xa[i, j] = r["X"]
+        out["X"] = Xa
     out.update(n_solutions=np.array([len(r) for r in rows], float),
                completed=bool(completed), reason="; ".join(reasons),
                points=int(sum(len(br) for br in traces)),

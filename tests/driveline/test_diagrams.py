@@ -105,6 +105,29 @@ def test_driveline_diagram_complete_and_continuous(tdu):
     assert (tdu["d4_max"] >= tdu["d4_mean"]).all() and (tdu["d4_mean"] >= tdu["d4_min"]).all()
 
 
+def test_diagram_impact_columns(tdu):
+    """Every diagram row carries the impact and energy measures of its own System: zero
+    impacts exactly where the regime is "none", the Galerkin energy balance closed, and
+    the same values as the measures of the row's harmonics computed directly."""
+    from geardyn.driveline import impacts as im
+    for c in im.COLUMNS:
+        assert c in tdu.columns
+    none = tdu.regime == "none"
+    assert none.any() and (~none).any()
+    assert (tdu.impacts_drive[none] == 0).all() and (tdu.impact_energy[none] == 0).all()
+    assert (tdu.impacts_drive[~none] >= 1).all() and (tdu.impact_energy[~none] > 0).all()
+    assert tdu.energy_residual.abs().max() < 1e-5
+    p = geardyn.paper_parameters()
+    i = int(np.flatnonzero(~none.to_numpy())[0])
+    r = tdu.ratio.iloc[i]
+    dl = geardyn.Driveline(p.replace(T_Du=r * p.T_Du))
+    from geardyn.engine import hbm
+    one = im.full_layout_measures(dl.system(), hbm.HarmonicBasis(NMAX, 2),
+                                  tdu.attrs["harmonics"][i], 0.9 * dl.omega_n, p.b)
+    for c in im.COLUMNS:
+        assert one[c] == pytest.approx(tdu[c].iloc[i], rel=1e-12, abs=1e-300), c
+
+
 @pytest.mark.parametrize("ratio", [0.95, 1.07])
 def test_driveline_solutions_match_direct_hbm(tdu, ratio):
     """The diagram at a ratio = the HBM of the changed model found from its frequency branch."""

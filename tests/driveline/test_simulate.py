@@ -10,6 +10,7 @@ import geardyn
 from geardyn.engine import shooting as mo
 from geardyn.engine import rk
 from geardyn.driveline.response import harmonic_guess, simulate, simulate_sweep, steady_state
+from geardyn.engine.energy import energy_balance
 from geardyn.engine.starts import linear_start, static_equilibrium
 
 P = geardyn.paper_parameters("IV", zeta=0.013)
@@ -56,17 +57,19 @@ def test_static_equilibrium():
 
 
 def _energy_terms(y0, wbar, spp=4096):
+    """The energy identity over one period from y0 (geardyn.engine.energy.energy_balance:
+    input, modal damping, element works, stored-energy change), with the work of the
+    constant loads (drags) and of the springs apart."""
     w = wbar * S.omega_ref
     sim = simulate(S, wbar, 1, x0=y0, samples_per_period=spp, tol=1e-9)
     t, q, qd = sim.t, sim.q, sim.qdot
-    F = S.forcing(t, w) - S.F0            # harmonic part of T_E (Eq. 9) in q coordinates
-    f, _, _ = S.nonlinear(q, qd)
+    eb = energy_balance(S, t, w, q.T, qd.T, periodic=False)
     trap = lambda z: np.trapezoid(z, t)   # noqa: E731  (periodic integrands)
-    return dict(work=trap(np.einsum("tn,nt->t", F, qd)),
-                damping=trap(np.einsum("nt,nm,mt->t", qd, S.C, qd)),
-                clutch=trap(f[0] * qd[0]),
-                gears=trap(f[1] * qd[2]) + trap(f[2] * qd[3]),
-                drags=trap(S.F0 @ qd),
+    drags = trap(S.F0 @ qd)
+    return dict(work=eb.work_in - drags,  # the harmonic part of T_E (Eq. 9)
+                damping=eb.damping, clutch=eb.elements[0],
+                gears=eb.elements[1] + eb.elements[2], stored=eb.stored,
+                residual=eb.residual, drags=drags,
                 springs=trap(np.einsum("nt,nm,mt->t", qd, S.K, q)))
 
 
@@ -84,7 +87,8 @@ def test_energy_balance_over_a_steady_period(wbar, regime):
     assert e["work"] > 0 and e["damping"] > 0 and e["clutch"] > 0
     resid = e["work"] - e["damping"] - e["clutch"]
     assert abs(resid) < 1e-6 * e["work"], e
-    for k in ("gears", "drags", "springs"):
+    assert abs(e["residual"]) < 1e-6, e
+    for k in ("gears", "drags", "springs", "stored"):
         assert abs(e[k]) < 1e-6 * e["work"], (k, e)
 
 
@@ -93,6 +97,8 @@ def test_energy_balance_fails_off_the_orbit():
     does not close: the check can fail."""
     e = _energy_terms(linear_start(S, 0.9 * S.omega_ref), 0.9, spp=1024)
     assert abs(e["work"] - e["damping"] - e["clutch"]) > 1e-3 * e["work"]
+    # ... because energy is being stored: the full identity still closes
+    assert abs(e["stored"]) > 1e-3 * e["work"] and abs(e["residual"]) < 1e-5
 
 
 def test_steady_state_accelerated_matches_pure_integration():
