@@ -54,6 +54,7 @@ class Run:
 
 PARAM_STUDY = "04_parametric_study.ipynb"
 BIFURCATION = "05_bifurcation.ipynb"
+RATTLE_MAPS = "06_rattle_maps.ipynb"
 
 # The paper's figure settings (captions; docs/model.md, section 13: zeta = 0.02 for Fig. 6,
 # zeta = 0.013 for Figs. 7-15, drag torques of Case IV unless varied).
@@ -95,6 +96,14 @@ RUNS = (
                                    ratio_end=1.2), ("fig14",), 2.0),
     Run("fig15", BIFURCATION, dict(figure="fig15", parameter="I_ou", ratio_start=0.5,
                                    ratio_end=1.2), ("fig15",), 2.0),
+    # beyond the paper: rattle maps (regime, rattle power) against omega_bar over the ratio
+    # ranges of Figs. 11 and 13
+    Run("fig_map_T_Du", RATTLE_MAPS, dict(figure="fig_map_T_Du", parameter="T_Du",
+                                          ratio_start=0.5, ratio_end=2.0),
+        ("fig_map_t_du",), 3.0, ("fig_map_T_Du.nc", "fig_map_T_Du_thresholds.csv")),
+    Run("fig_map_k_C4", RATTLE_MAPS, dict(figure="fig_map_k_C4", parameter="k_C4",
+                                          ratio_start=0.6, ratio_end=1.2),
+        ("fig_map_k_c4",), 3.0, ("fig_map_k_C4.nc", "fig_map_k_C4_thresholds.csv")),
 )
 
 

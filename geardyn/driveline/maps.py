@@ -21,8 +21,8 @@ branch polyline is cut at every grid w_bar (every crossing: all coexisting solut
 through the folds), and each crossing is refined by Newton at exactly that w_bar
 (:func:`geardyn.engine.newton.solve_fixed` from the interpolated harmonics), so that the
 values do not depend on the continuation step. At each refined solution: Hill stability,
-the one-period return residual (shooting check, docs/model.md section 19; ``orbit`` =
-residual <= ``ORBIT_RESIDUAL``), delta_4 max/mean/min, regime and the impact/energy
+the one-period return residual (shooting check, docs/model.md section 19, integrated at
+``RETURN_TOL``; ``orbit`` = residual <= ``ORBIT_RESIDUAL``), delta_4 max/mean/min, regime and the impact/energy
 measures. The solutions at a grid point are ordered by delta_4 peak-to-peak: that is the
 ``branch`` dim, padded with NaN. (The continuation itself runs without Hill: stability is
 computed where the map needs it, at the refined points; ``trace_stability=True`` adds it
@@ -78,6 +78,10 @@ from .response import simulate_sweep, steady_state
 # (docs/model.md, section 19) exceeds this is "not an orbit". The no-impact points of
 # Case IV return to 6e-6 ... 1e-2 with harmonics up to 6 w, the impacting ones miss by 0.1 ... 1.6.
 ORBIT_RESIDUAL = 0.05
+# The map's return check integrates at this tolerance: 3x faster than the 1e-8 of
+# hbm_response(verify=True) on impacting points, the residuals the same to ~1e-3 (Case IV,
+# T_Du/T_Dun = 0.5), far below ORBIT_RESIDUAL.
+RETURN_TOL = 1e-6
 REGIMES = ("none", "single", "double")
 RANK = {"none": 0, "single": 1, "double": 2}
 CATEGORIES = ("none", "single", "double", "chaotic", "not an orbit", "no stable solution")
@@ -120,7 +124,7 @@ def _point_values(sys, basis, X, wbar, b, m_eq, verify):
                regime=classify_regime(d4[2] * 1e-3, b), stable=float(bool(st)))
     row.update(_impacts.hbm_measures(sys, basis, X, w, b, m_eq))
     if verify:
-        rr = return_residual(Branch(sys, basis, lam=[wbar], w=[w], X=[X]), 0)
+        rr = return_residual(Branch(sys, basis, lam=[wbar], w=[w], X=[X]), 0, tol=RETURN_TOL)
         row.update(return_residual=rr, orbit=float(rr <= ORBIT_RESIDUAL) if np.isfinite(rr)
                    else np.nan)
         row["motion"] = ("orbit" if rr <= ORBIT_RESIDUAL else "not an orbit") \

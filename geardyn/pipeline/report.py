@@ -109,6 +109,13 @@ FIGURE_CAPTIONS = {
              "Case IV, zeta = 0.013, N_max = 6, eta = 2",
     "fig15": "Fig. 15: bifurcation diagram in I_ou/I_oun (I_oun = 5.23e-4 kg m^2) at "
              "omega_bar = 0.9, Case IV, zeta = 0.013, N_max = 6, eta = 2",
+    "fig_map_T_Du": "Beyond the paper: rattle map of T_Du/T_Dun (0.5-2) against omega_bar "
+                    "(0.80-1.05), HBM N_max = 6, eta = 2, Case IV, zeta = 0.013: (a) impact "
+                    "regime (coexistence hatched, not-an-orbit crosses), (b) rattle power (W); "
+                    "the paper's Section 5 thresholds at omega_bar = 0.9 in cyan",
+    "fig_map_k_C4": "Beyond the paper: rattle map of k_C4/k_C4n (0.6-1.2) against omega_bar "
+                    "(0.80-1.05), HBM N_max = 6, eta = 2, Case IV, zeta = 0.013: (a) impact "
+                    "regime, (b) rattle power (W); the paper's thresholds in cyan",
 }
 
 PAPER_HBM_SECONDS = 89.0

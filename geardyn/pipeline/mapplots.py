@@ -1,0 +1,183 @@
+"""Figures of the rattle maps (:func:`geardyn.rattle_map`): regime map and rattle power.
+
+:func:`map_figure` draws a map Dataset in two panels over (w_bar, ratio) - or (ratio2,
+ratio) for a two-parameter map:
+
+* (a) the **regime map**: each grid cell coloured by ``map_regime`` (the worst regime of
+  the stable solutions: none / single / double, grey where the HBM has no stable
+  solution) or "chaotic" for an NS motion with a positive Lyapunov exponent
+  (``map_category``); hatched where solutions coexist (``coexistence``: two or more stable
+  HBM solutions, or NS up- and down-sweeps on different motions); small grey crosses where
+  the regime-defining HBM solution is not an orbit of the equations (its one-period
+  return residual above the map's ``orbit_threshold``, docs/model.md section 19);
+* (b) the **rattle power** ``rattle_power_max`` (W, log scale; cells without impacts in
+  light grey), hatched alike.
+
+On both: the paper's Section 5 thresholds (dashed: no impact; dotted: single solution, as
+ratios, with their side) with a marker at w_bar = 0.9 where the paper states them, the
+vertical line w_bar = 0.9, and the thresholds read off the map at every w_bar
+(:func:`geardyn.driveline.maps.map_thresholds`: white line with black edge, no impact).
+
+:func:`save_map_figure` saves it like every figure of the report
+(:func:`geardyn.pipeline.plotting.save_figure`: PNG, PDF, CSV of every plotted cell,
+JSON settings) plus the map itself as NetCDF (``<name>.nc``) and the thresholds per
+w_bar (``<name>_thresholds.csv``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.colors import ListedColormap, LogNorm
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+
+from ..driveline import maps
+from . import files, plotting
+
+REGIME_COLORS = {"none": "#e9f2e3", "single": "#f2b53a", "double": "#c9302c",
+                 "chaotic": "#6a3d9a", "no stable solution": "#9e9e9e"}
+NO_IMPACT_COLOR = "#eeeeee"
+PAPER_COLOR = "tab:cyan"
+SECOND_LABELS = {"wbar": plotting.WBAR_LABEL}
+
+
+def _edges(c):
+    c = np.asarray(c, float)
+    if c.size == 1:
+        d = 0.01 * max(abs(c[0]), 1.0)
+        return np.array([c[0] - d, c[0] + d])
+    mid = 0.5 * (c[1:] + c[:-1])
+    return np.concatenate([[c[0] - (mid[0] - c[0])], mid, [c[-1] + (c[-1] - mid[-1])]])
+
+
+def _second(ds):
+    return "wbar" if "wbar" in ds.dims else "ratio2"
+
+
+def map_table(ds) -> pd.DataFrame:
+    """Every plotted cell: ratio, value, the second coordinate, and the map variables."""
+    x = _second(ds)
+    cols = ["map_regime", "map_category", "coexistence", "n_solutions", "n_stable",
+            "impact_energy_max", "rattle_power_max"]
+    df = ds[cols].transpose("ratio", x).to_dataframe().reset_index()
+    return df[["ratio", "value", x] + cols]
+
+
+def map_figure(ds, paper=None, thresholds=None, title=None, figsize=(11.5, 5.0)):
+    """The two-panel figure of a map Dataset (module docstring); returns (fig, data).
+
+    ``paper``: the paper's thresholds (``{"side", "no_impact", "single_solution"}``,
+    :func:`geardyn.pipeline.claims.paper_thresholds`); ``thresholds``: the DataFrame of
+    :func:`geardyn.driveline.maps.map_thresholds` (None: computed on ``paper``'s side).
+    """
+    plotting.apply_style()
+    x = _second(ds)
+    xs, ys = ds[x].values, ds["ratio"].values
+    xe, ye = _edges(xs), _edges(ys)
+    parameter = ds.attrs.get("parameter", "")
+    regime = ds["map_regime"].transpose("ratio", x).values
+    category = ds["map_category"].transpose("ratio", x).values
+    coex = ds["coexistence"].transpose("ratio", x).values == 1
+    power = ds["rattle_power_max"].transpose("ratio", x).values
+    names = list(REGIME_COLORS)
+    shown = np.where(category == "chaotic", "chaotic", regime)
+    code = np.full(shown.shape, np.nan)
+    for k, name in enumerate(names):
+        code[shown == name] = k
+    fig, axes = plt.subplots(1, 2, figsize=figsize, sharey=True, constrained_layout=True)
+    ax = axes[0]
+    ax.pcolormesh(xe, ye, np.ma.masked_invalid(code), cmap=ListedColormap(list(
+        REGIME_COLORS.values())), vmin=-0.5, vmax=len(names) - 0.5, shading="flat")
+    notorbit = category == "not an orbit"
+    if notorbit.any():
+        X, Y = np.meshgrid(xs, ys)
+        ax.plot(X[notorbit], Y[notorbit], ls="none", marker="x", ms=2.2, mew=0.5,
+                color="0.35", zorder=4)
+    ax = axes[1]
+    pos = power[np.isfinite(power) & (power > 0)]
+    if pos.size:
+        vmax = float(pos.max())
+        norm = LogNorm(vmin=max(float(pos.min()), vmax * 1e-4), vmax=vmax)
+        zero = np.where(np.isfinite(power) & (power <= 0), 1.0, np.nan)
+        ax.pcolormesh(xe, ye, np.ma.masked_invalid(zero), cmap=ListedColormap([NO_IMPACT_COLOR]),
+                      shading="flat")
+        pm = ax.pcolormesh(xe, ye, np.ma.masked_where(~(power > 0), power), norm=norm,
+                           cmap="magma_r", shading="flat")
+        fig.colorbar(pm, ax=ax, label="rattle power (W), max over the stable solutions",
+                     shrink=0.9)
+    else:
+        ax.pcolormesh(xe, ye, np.ma.masked_invalid(np.where(np.isfinite(power), 1.0, np.nan)),
+                      cmap=ListedColormap([NO_IMPACT_COLOR]), shading="flat")
+        ax.text(0.5, 0.5, "no impacts anywhere", transform=ax.transAxes, ha="center")
+    if thresholds is None and paper is not None and x == "wbar":
+        thresholds = maps.map_thresholds(ds, paper["side"])
+    handles = [Patch(facecolor=REGIME_COLORS[n], edgecolor="0.5", lw=0.4, label=n)
+               for n in names if (shown == n).any()]
+    handles.append(Patch(facecolor="none", edgecolor="k", hatch="////", lw=0.0,
+                         label="coexisting solutions (HBM: >= 2 stable; NS: up/down differ)"))
+    if notorbit.any():
+        handles.append(Line2D([], [], ls="none", marker="x", ms=4, mew=0.7, color="0.35",
+                              label=f"HBM solution not an orbit (return residual > "
+                                    f"{ds.attrs.get('orbit_threshold', '')})"))
+    for k, ax in enumerate(axes):
+        if coex.any():
+            ax.pcolor(xe, ye, np.ma.masked_where(~coex, np.ones(coex.shape)), hatch="////",
+                      facecolor="none", edgecolor="k", lw=0.0, alpha=0.6)
+        if x == "wbar" and xs.min() <= 0.9 <= xs.max():
+            ax.axvline(0.9, color="k", ls="-.", lw=0.8)
+        if paper is not None:
+            for key, ls in (("no_impact", "--"), ("single_solution", ":")):
+                v = paper.get(key)
+                if isinstance(v, float) and ye[0] <= v <= ye[-1]:
+                    ax.axhline(v, color=PAPER_COLOR, ls=ls, lw=1.3)
+                    if x == "wbar":
+                        ax.plot([0.9], [v], marker="o", ms=5, color=PAPER_COLOR, mec="k",
+                                mew=0.6, zorder=6)
+        if thresholds is not None and len(thresholds):
+            t = np.where(thresholds["no_impact_status"] == "threshold",
+                         thresholds["no_impact"].to_numpy(float), np.nan)
+            ax.step(thresholds[x], t, where="mid", color="k", lw=2.2, zorder=5)
+            ax.step(thresholds[x], t, where="mid", color="white", lw=1.0, zorder=5)
+        ax.set_xlabel(SECOND_LABELS.get(x, plotting.RATIO_LABELS.get(
+            ds.attrs.get("parameter2", ""), x)))
+        ax.set_xlim(xe[0], xe[-1])
+        ax.set_ylim(ye[0], ye[-1])
+        ax.grid(False)
+        ax.set_title(["(a) impact regime", "(b) rattle power"][k], fontsize=9)
+    axes[0].set_ylabel(plotting.RATIO_LABELS.get(parameter, parameter))
+    if paper is not None:
+        side = ">" if paper["side"] == "above" else "<"
+        for key, ls, words in (("no_impact", "--", "no impact"),
+                               ("single_solution", ":", "single solution")):
+            v = paper.get(key)
+            handles.append(Line2D([], [], color=PAPER_COLOR, ls=ls, lw=1.3,
+                                  label=f"paper (w_bar = 0.9): {words} for ratio {side} {v:g}"
+                                  if isinstance(v, float) else
+                                  f"paper (w_bar = 0.9): {words}: {v}"))
+    if thresholds is not None and len(thresholds):
+        handles.append(Line2D([], [], color="k", lw=2.2, label="no-impact threshold read "
+                              "off the map at each w_bar (where there is one)"))
+    fig.legend(handles=handles, loc="outside lower center", ncols=3, frameon=False,
+               fontsize=7.5)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig, map_table(ds)
+
+
+def save_map_figure(ds, out_dir, name, settings, paper=None, thresholds=None,
+                    title=None) -> dict:
+    """Save the map figure (PNG, PDF, CSV, JSON: :func:`plotting.save_figure`), the map
+    (``<name>.nc``) and the thresholds per w_bar (``<name>_thresholds.csv``)."""
+    out_dir = Path(out_dir)
+    if thresholds is None and paper is not None and _second(ds) == "wbar":
+        thresholds = maps.map_thresholds(ds, paper["side"])
+    fig, data = map_figure(ds, paper, thresholds, title)
+    paths = plotting.save_figure(fig, out_dir, name, data, settings, title)
+    paths["nc"] = maps.save_map(ds, out_dir / f"{name}.nc")
+    if thresholds is not None:
+        paths["thresholds"] = files.atomic_write_csv(out_dir / f"{name}_thresholds.csv",
+                                                     thresholds)
+    return paths

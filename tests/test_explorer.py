@@ -1,0 +1,37 @@
+"""notebooks/07_explorer.ipynb runs headless with its default values (papermill): the
+widgets do not render, but the first drawing is made, through the result cache, and a
+second run is served from it."""
+import json
+from pathlib import Path
+
+import papermill as pm
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _summaries(nb_path):
+    out = []
+    for cell in json.loads(Path(nb_path).read_text())["cells"]:
+        for o in cell.get("outputs", []):
+            if o.get("name") == "stdout" and "drawn:" in "".join(o["text"]):
+                out.append("".join(o["text"]))
+            assert o.get("output_type") != "error", o
+    return out
+
+
+def test_explorer_headless(tmp_path):
+    kw = dict(kernel_name="python3", cwd=str(ROOT / "notebooks"), progress_bar=False,
+              parameters=dict(out_dir=str(tmp_path), cache_dir=str(tmp_path / "cache")))
+    pm.execute_notebook(str(ROOT / "notebooks" / "07_explorer.ipynb"),
+                        str(tmp_path / "a.ipynb"), **kw)
+    text = _summaries(tmp_path / "a.ipynb")[0]
+    s = eval(text.split("drawn:", 1)[1].strip())          # the summary dict printed
+    assert s["completed"] and s["points"] > 100
+    assert s["stable regimes"] == ["double", "none", "single"]     # Case IV, zeta = 0.013
+    assert 1e-4 < s["max impact energy, stable (J)"] < 1e-3
+    assert s["not an orbit"] > 0 and s["cache"] == "computed"
+    assert list((tmp_path / "cache").rglob("*.pkl"))
+    pm.execute_notebook(str(ROOT / "notebooks" / "07_explorer.ipynb"),
+                        str(tmp_path / "b.ipynb"), **kw)
+    again = eval(_summaries(tmp_path / "b.ipynb")[0].split("drawn:", 1)[1].strip())
+    assert again["cache"] == "hit" and again["max impact energy (J)"] == s["max impact energy (J)"]
