@@ -63,7 +63,7 @@ import numpy as np
 from ..engine import curves, hbm
 from ..engine.continuation import Branch, solve_and_continue
 from ..engine.newton import solve_fixed
-from ..engine.shooting import return_residual
+from ..engine.shooting import ORBIT_RESIDUAL, return_residual
 from . import impacts as _impacts
 from .cluster import run_tasks
 from .diagrams import (LAND_TOL_MM, PARAMETERS, bifurcation, hbm_solutions_at, nominal_value,
@@ -73,14 +73,10 @@ from .model import Driveline
 from .parameters import Parameters
 from .response import simulate_sweep, steady_state
 
-# Provisional: the lead is adding an ``orbit`` column with a documented threshold to the
-# HBM responses; until then an HBM point whose one-period return residual
-# (docs/model.md, section 19) exceeds this is "not an orbit". The no-impact points of
-# Case IV return to 6e-6 ... 1e-2 with harmonics up to 6 w, the impacting ones miss by 0.1 ... 1.6.
-ORBIT_RESIDUAL = 0.05
 # The map's return check integrates at this tolerance: 3x faster than the 1e-8 of
 # hbm_response(verify=True) on impacting points, the residuals the same to ~1e-3 (Case IV,
-# T_Du/T_Dun = 0.5), far below ORBIT_RESIDUAL.
+# T_Du/T_Dun = 0.5), far below ORBIT_RESIDUAL (the one threshold of
+# geardyn.engine.shooting, calibrated there).
 RETURN_TOL = 1e-6
 REGIMES = ("none", "single", "double")
 RANK = {"none": 0, "single": 1, "double": 2}
