@@ -188,10 +188,33 @@ def run_pyharm(nt, repeat, extra=()):
            "--repeat", str(repeat), *extra]
     p = subprocess.run(cmd, capture_output=True, text=True, env=env)
     lines = [ln for ln in p.stdout.splitlines() if ln.strip()]
-    if p.returncode != 0 or not lines:
+    out = None
+    if lines:
+        try:
+            out = json.loads(lines[-1])
+        except json.JSONDecodeError:
+            out = None
+    if isinstance(out, dict) and "error" in out:
+        # peer_pyharm ran but no candidate setting passed: its own report, never fatal here
+        return None, f"pyHarm: {out['error']}\n" + _candidates_text(out)
+    if p.returncode != 0 or not isinstance(out, dict):
         tail = (p.stderr or p.stdout)[-2000:]
         return None, f"pyHarm subprocess failed (exit {p.returncode}):\n{tail}"
-    return json.loads(lines[-1]), "ok"
+    return out, "ok"
+
+
+def _candidates_text(out):
+    """One line per candidate setting that peer_pyharm's auto mode tried."""
+    rows = []
+    jit = out.get("warmup")
+    if jit:
+        rows.append(f"{'':8s} warm-up (compiles pyHarm's kernels): {jit['seconds']:.2f} s, "
+                    f"{jit['n_points']} points" + (f", ERROR {jit['error']}" if jit.get("error") else ""))
+    for c in out.get("candidates", []):
+        sec = "   -   " if c.get("seconds") is None else f"{c['seconds']:7.3f}"
+        rows.append(f"{'':8s} candidate {c['setting']}: {sec} s {c['n_points']:4d} pts "
+                    f"{'OK' if c['both_folds'] else 'skipped: ' + c['check']}")
+    return "\n".join(rows)
 
 
 def _fold(out, kind):
@@ -229,6 +252,8 @@ def main(argv=None):
         ok, why = P.check_both_folds(out, ref)
         out["both_folds"], out["check"] = ok, why
         rows.append((name, out))
+        if "candidates" in out:
+            print(_candidates_text(out))
         print(f"{name:8s} {out['seconds_median']:8.4f} s (median of {len(out['seconds_all'])}; "
               f"first run {out.get('seconds_jit_warmup', out['seconds_warmup']):.2f} s)  "
               f"{out['n_points']:4d} points  "

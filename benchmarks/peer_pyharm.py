@@ -21,10 +21,15 @@ by :func:`peer_problem.check_both_folds`) is timed; ``--fixed`` runs exactly the
 settings given on the command line. Whether a setting gets through the folds depends
 erratically on ds and nt (README.md), hence the candidate list.
 
-Timing: one warm-up run (numba compilation of pyHarm's kernels), then ``--repeat``
-timed runs of build (``Maestro(data)``) + ``operate()``; pyHarm's logging is disabled
-during the timed runs. The last line printed is one JSON object with the settings,
-the median wall seconds and the branch figures of :func:`peer_problem.branch_figures`.
+Timing: one warm-up run (numba compilation of pyHarm's kernels: about 13 s the first
+time in a fresh venv, so it has its own timeout, ``WARMUP_TIMEOUT_S``, not a
+candidate's 4 s), then ``--repeat`` timed runs of build (``Maestro(data)``) +
+``operate()``; pyHarm's logging is disabled during the timed runs. A candidate that
+fails (fold check, timeout, fewer than 3 points, an exception) is listed with the reason
+under ``candidates`` and skipped. The last line printed is one JSON object with the
+settings, the median wall seconds and the branch figures of
+:func:`peer_problem.branch_figures` - or, when no candidate passes, ``error`` and
+``candidates`` (exit status 3).
 """
 import argparse
 import json
@@ -132,7 +137,12 @@ def branch(m, nh):
 
 
 def evaluate(settings, repeat, ref):
-    """Warm-up + ``repeat`` timed runs of one setting: dict of figures (see module doc)."""
+    """Warm-up + ``repeat`` timed runs of one setting: dict of figures (see module doc).
+
+    A run that ends with fewer than 3 accepted points (cut by its timeout, or stopped by
+    pyHarm) has no branch figures: it is returned with ``both_folds=False`` and the
+    reason in ``check``, like any setting that does not trace the branch.
+    """
     import pyHarm
     logging.disable(logging.WARNING)
     try:
@@ -144,21 +154,64 @@ def evaluate(settings, repeat, ref):
     finally:
         logging.disable(logging.NOTSET)
     w, amp, its, n_all = branch(m, settings["nh"])
+    base = dict(code="pyHarm", version=pyHarm.__version__, settings=settings,
+                seconds_median=statistics.median(times) if times else t_warm,
+                seconds_all=times, seconds_warmup=t_warm, n_points=int(w.size),
+                n_solves=n_all, newton_iterations=int(sum(i for i in its if i is not None)),
+                reference_used=ref is not None)
+    if w.size < 3:
+        timeout = settings.get("timeout_s")
+        cut = timeout is not None and max([t_warm, *times]) >= timeout
+        base.update(both_folds=False, folds=[], fold_w=[],
+                    check=(f"only {w.size} accepted point(s) of {n_all} in {t_warm:.2f} s"
+                           + (f" (cut by the {timeout} s timeout)" if cut else "")))
+        return base, w, amp
     fig = P.branch_figures(w, amp)
     ok, why = P.check_both_folds(fig, ref)
-    out = dict(code="pyHarm", version=pyHarm.__version__, settings=settings,
-               seconds_median=statistics.median(times) if times else t_warm,
-               seconds_all=times, seconds_warmup=t_warm,
-               n_points=fig["n_points"], n_solves=n_all,
-               newton_iterations=int(sum(i for i in its if i is not None)),
-               amp_max=fig["amp_max"], amp_peak=fig["amp_peak"],
+    out = dict(base, amp_max=fig["amp_max"], amp_peak=fig["amp_peak"],
                w_at_amp_max=fig["w_at_amp_max"],
                fold_w=[f["w"] for f in fig["folds"][:10]], folds=fig["folds"][:10],
                n_turning_points_raw=fig["n_turning_points_raw"],
                backward_travel=fig["backward_travel"],
                n_decreasing=fig["n_decreasing"], w_first=fig["w_first"], w_last=fig["w_last"],
-               both_folds=ok, check=why, reference_used=ref is not None)
+               both_folds=ok, check=why)
     return out, w, amp
+
+
+# The first run in a fresh venv compiles pyHarm's numba kernels (cache=True: later
+# processes load them from its __pycache__): 13 s at nt = 512 on a loaded 2-core machine,
+# more than a candidate's timeout. The warm-up therefore has its own, generous, limit.
+WARMUP_TIMEOUT_S = 900
+
+
+def warm_up(nt, nh, settings=None):
+    """Compile pyHarm's kernels (first run in a fresh venv) before anything is timed.
+
+    One full continuation of the first of ``settings`` (default :data:`CANDIDATES`) that
+    runs without an exception, with a ``WARMUP_TIMEOUT_S`` limit. Its outcome does not
+    matter - the setting need not trace the branch at this nt, the point is that every
+    kernel gets compiled - and exceptions are reported, not raised. Returns a dict:
+    seconds, n_points, setting (the one that ran, or None), error (the exceptions met).
+    """
+    t0 = time.perf_counter()
+    errors = []
+    for solver, pred, corr, ds0, ds, ca in settings or CANDIDATES:
+        st = dict(nt=nt, nh=nh, solver=solver, predictor=pred, corrector=corr, ds0=ds0,
+                  ds_max=ds, ds_min=1e-6, consecutive_accept=ca, solver_options={},
+                  reductor="noreductor", max_solutions=1500, timeout_s=WARMUP_TIMEOUT_S)
+        logging.disable(logging.WARNING)
+        try:
+            _, m = run_once(make_data(**st))
+        except Exception as exc:  # reported by the caller; try the next setting
+            errors.append(f"{solver}/{corr} ds={ds}: {type(exc).__name__}: {exc}")
+            continue
+        finally:
+            logging.disable(logging.NOTSET)
+        return dict(seconds=time.perf_counter() - t0, n_points=int(branch(m, nh)[0].size),
+                    setting=[solver, pred, corr, ds0, ds, ca],
+                    error="; ".join(errors) or None)
+    return dict(seconds=time.perf_counter() - t0, n_points=0, setting=None,
+                error="; ".join(errors) or "no setting to run")
 
 
 def search_grid(stage):
@@ -197,6 +250,10 @@ def search(nt, nh, repeat, stage="refine"):
     if ref is None:
         raise RuntimeError("search: benchmarks/peer_reference.json is missing; run "
                            "peer_reference.py first (the fold check needs it)")
+    jit = warm_up(nt, nh)
+    print(f"warm-up (compiles pyHarm's kernels): {jit['seconds']:.2f} s, "
+          f"{jit['n_points']} points" + (f", ERROR {jit['error']}" if jit["error"] else ""),
+          flush=True)
     rows = []
     for solver, pred, corr, ds0, ds, ca in search_grid(stage):
         st = dict(nt=nt, nh=nh, solver=solver, predictor=pred, corrector=corr, ds0=ds0,
@@ -225,10 +282,14 @@ def search(nt, nh, repeat, stage="refine"):
 def auto(nt, nh, repeat, timeout_s=4):
     """Fastest of :data:`CANDIDATES` that traces both folds at this nt.
 
-    One warm-up (JIT) run, then each candidate once (a candidate that keeps reversing
-    at a fold is cut at ``timeout_s``); the passing ones are timed ``min(3, repeat)``
-    times, the fastest of them ``repeat`` times. Only the winner's time is reported;
-    the outcome of every candidate is listed under ``candidates``.
+    One warm-up run (:func:`warm_up`: compiles pyHarm's kernels, with its own long
+    timeout), then each candidate once (a candidate that keeps reversing at a fold is
+    cut at ``timeout_s``); the passing ones are timed ``min(3, repeat)`` times, the
+    fastest of them ``repeat`` times. Only the winner's time is reported; the outcome of
+    every candidate is listed under ``candidates``. A candidate that fails - does not
+    trace both folds, is cut by its timeout, or raises - is reported there and skipped.
+    When none passes, the result is a dict with ``error`` and ``candidates`` (and no
+    times) instead of an exception.
     """
     ref = reference()
     if ref is None:
@@ -241,22 +302,47 @@ def auto(nt, nh, repeat, timeout_s=4):
                     ds_max=ds, ds_min=1e-6, consecutive_accept=ca, solver_options={},
                     reductor="noreductor", max_solutions=1500, timeout_s=timeout_s)
 
-    jit, _, _ = evaluate(st(CANDIDATES[0]), 0, ref)  # JIT warm-up of pyHarm's kernels
+    jit = warm_up(nt, nh)
     tried, good = [], []
     for c in CANDIDATES:
-        out, _, _ = evaluate(st(c), 0, ref)
-        tried.append(dict(setting=list(c), seconds=out["seconds_warmup"],
-                          n_points=out["n_points"], both_folds=out["both_folds"],
-                          check=out["check"][:120]))
+        try:
+            out, _, _ = evaluate(st(c), 0, ref)
+        except Exception as exc:  # a candidate that crashes pyHarm is a failed candidate
+            tried.append(dict(setting=list(c), seconds=None, n_points=0, both_folds=False,
+                              check=f"ERROR {type(exc).__name__}: {exc}"[:200]))
+            continue
+        entry = dict(setting=list(c), seconds=out["seconds_warmup"],
+                     n_points=out["n_points"], both_folds=out["both_folds"],
+                     check=out["check"][:120])
+        tried.append(entry)
         if out["both_folds"]:
-            out, _, _ = evaluate(st(c), min(3, repeat), ref)
-            good.append((out["seconds_median"], c))
-    if not good:
-        raise RuntimeError(f"auto: no candidate setting traced both folds at nt={nt}: {tried}")
-    _, c = min(good)
-    out, w, amp = evaluate(st(c), repeat, ref)
+            try:
+                out, _, _ = evaluate(st(c), min(3, repeat), ref)
+            except Exception as exc:
+                entry.update(both_folds=False, check=f"ERROR when re-timed: {exc}"[:200])
+                continue
+            if out["both_folds"]:
+                good.append((out["seconds_median"], c))
+            else:
+                entry.update(both_folds=False, check=f"re-timed: {out['check']}"[:120])
+    result = None
+    for _, c in sorted(good):
+        try:
+            out, w, amp = evaluate(st(c), repeat, ref)
+        except Exception:  # noqa: BLE001 - then the next fastest
+            continue
+        if out["both_folds"]:
+            result = (out, w, amp)
+            break
+    if result is None:
+        err = (f"auto: no candidate setting traced both folds at nt={nt}"
+               + (f" (warm-up error: {jit['error']})" if jit["error"] else ""))
+        return dict(code="pyHarm", error=err, candidates=tried,
+                    seconds_jit_warmup=jit["seconds"], warmup=jit), None, None
+    out, w, amp = result
     out["candidates"] = tried
-    out["seconds_jit_warmup"] = jit["seconds_warmup"]
+    out["seconds_jit_warmup"] = jit["seconds"]
+    out["warmup"] = jit
     return out, w, amp
 
 
@@ -316,9 +402,11 @@ def main(argv=None):
         out, w, amp = evaluate(settings, a.repeat, reference())
     else:
         out, w, amp = auto(a.nt, a.nh, a.repeat)
-    if a.branch:
+    if a.branch and w is not None:
         out["branch"] = dict(w=w.tolist(), amp=amp.tolist())
     print(json.dumps(out))
+    if "error" in out:
+        sys.exit(3)  # no result; the JSON line says why (bench_peer.py reports it)
     return out
 
 

@@ -33,10 +33,16 @@ if [[ ! -x "$venv/bin/python" ]]; then
 fi
 "$venv/bin/python" -m pip install --quiet --upgrade pip
 "$venv/bin/python" -m pip install --quiet "pyHarm-os==$version"
-"$venv/bin/python" - <<'EOF'
+# importing pyHarm writes ./.pyHarm/context.json and ~/.pyHarm/settings.json: check the
+# install from the venv's scratch folders (where peer_pyharm.py / bench_peer.py run it)
+mkdir -p "$venv/run" "$venv/home"
+cd "$venv/run"
+HOME="$venv/home" "$venv/bin/python" - <<'EOF'
 import importlib.metadata as md
 import numpy, scipy, numba, jax
 import pyHarm
 print("setup_pyharm_env: pyHarm-os", md.version("pyHarm-os"), "| numpy", numpy.__version__,
       "| scipy", scipy.__version__, "| numba", numba.__version__, "| jax", jax.__version__)
 EOF
+# No kernel is compiled here: the first peer_pyharm.py run compiles pyHarm's numba kernels
+# (~13 s at nt = 512) in its warm-up, which has its own timeout (WARMUP_TIMEOUT_S).
