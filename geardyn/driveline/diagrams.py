@@ -44,7 +44,8 @@ from . import impacts as _impacts
 from .measures import REGIME_TOL, classify_regime
 from .model import Driveline
 from .parameters import Parameters
-from .response import steady_state
+from .response import (check_flag, check_integer, check_number, check_params,
+                       check_trace_options, steady_state)
 
 PARAMETERS = ("T_Du", "zeta", "k_C4", "I_f", "I_ou")
 SIDES = ("above", "below")
@@ -55,12 +56,25 @@ COLUMNS = ("ratio", "d4_max", "d4_mean", "d4_min", "stable", "regime", "branch",
 
 # ----------------------------------------------------------------------------- inputs
 def _check_parameter(parameter):
-    if parameter not in PARAMETERS:
+    if not isinstance(parameter, str) or parameter not in PARAMETERS:
         raise ValueError(f"parameter: {parameter!r} is not one of {PARAMETERS}")
 
 
+def _check_freq_range(freq_range):
+    try:
+        a, b = freq_range
+    except (TypeError, ValueError):
+        raise ValueError(f"freq_range: must be a pair (wbar_start, wbar_end), got "
+                         f"{freq_range!r}") from None
+    a = check_number("freq_range", a, positive=True)
+    b = check_number("freq_range", b, positive=True)
+    if a == b:
+        raise ValueError(f"freq_range: the two ends must differ, got {freq_range!r}")
+    return (a, b)
+
+
 def _check_side(side):
-    if side not in SIDES:
+    if not isinstance(side, str) or side not in SIDES:
         raise ValueError(f"side: must be 'above' or 'below' (the side of the ratio range the "
                          f"threshold is read on), got {side!r}")
 
@@ -154,14 +168,18 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
     frequency branches the starts came from, with stop reasons), ``params``, ``seconds``
     (the fields of each: docs/architecture.md, "DataFrame attrs").
     """
-    if not isinstance(params, Parameters):
-        raise TypeError("params: expected geardyn.Parameters (see geardyn.paper_parameters())")
+    check_params(params)
     _check_parameter(parameter)
     check_range(ratio_start, ratio_end, 1.0, names=("ratio_start", "ratio_end"))
     if ratio_start <= 0:
         raise ValueError(f"ratio_start: must be a positive ratio, got {ratio_start!r}")
-    if not isinstance(wbar, (int, float, np.floating)) or not np.isfinite(wbar) or wbar <= 0:
-        raise ValueError(f"wbar: must be a positive finite normalised frequency, got {wbar!r}")
+    wbar = check_number("wbar", wbar, positive=True)
+    nmax, eta = check_integer("nmax", nmax), check_integer("eta", eta)
+    freq_range = _check_freq_range(freq_range)
+    max_legs, max_points = check_integer("max_legs", max_legs), \
+        check_integer("max_points", max_points, 2)
+    end_starts = check_flag("end_starts", end_starts)
+    check_trace_options(options, extra=("nt", "stability", "symmetry", "quadrature"))
     t0 = time.perf_counter()
     lo, hi = float(ratio_start), float(ratio_end)
     for name, r in (("ratio_start", lo), ("ratio_end", hi)):   # e.g. zeta must stay < 1
@@ -331,6 +349,9 @@ def thresholds(df: pd.DataFrame, side: str, parameter: str | None = None) -> dic
     ``complete`` is False, with ``warnings``, when a curve did not leave the range at both
     ends (a count there may miss solutions).
     """
+    if not isinstance(df, pd.DataFrame) or not {"ratio", "d4_min"} <= set(df.columns):
+        raise TypeError(f"df: expected the table of geardyn.bifurcation(), got "
+                        f"{type(df).__name__}")
     parameter = parameter or df.attrs.get("parameter")
     _check_parameter(parameter)
     _check_side(side)

@@ -26,6 +26,8 @@ import math
 import numbers
 from pathlib import Path
 
+import numpy as np
+
 DATA_FILE = Path(__file__).with_name("data") / "paper_tables.json"
 MAX_IMBALANCE = 1.0  # N m, docs/model.md, section 10
 CASES = ("I", "II", "III", "IV")
@@ -150,7 +152,7 @@ _ALIASES = {"k_C4": ("k_C", -1), "H4": ("H", -1)}
 def _table_values(case: str) -> dict:
     t = load_tables()
     t2, t3, t4, tx = t["table2"], t["table3"], t["table4"], t["text"]
-    if case not in CASES:
+    if not isinstance(case, str) or case not in CASES:
         raise ValueError(f"case: {case!r} is not one of the paper's drag cases {CASES}")
     mm = 1e-3
     raw = {k: t2[k]["value"] for k in ("I_f", "I_h", "I_ie", "I_ou", "I_OG", "I_VE2",
@@ -184,12 +186,60 @@ def paper_parameters(case: str = "IV", zeta: float = 0.013, **overrides) -> Para
     return _build(raw, overrides)
 
 
+STAGE_FIELDS = ("k_C", "H", "phi_p", "phi_n")
+
+
+def _real(v) -> bool:
+    """A real number (numpy scalars included), not a bool."""
+    return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+
+
+def _isfinite(v) -> bool:
+    """math.isfinite, False for an int too large for a float."""
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
+def _sequence(name, value) -> tuple:
+    """``value`` as a tuple of floats, or a ValueError naming ``name``."""
+    if isinstance(value, (str, bytes, dict, set)) or not hasattr(value, "__iter__") \
+            or getattr(value, "ndim", 1) != 1:
+        raise ValueError(f"{name}: must be a sequence of finite numbers (one per clutch "
+                         f"stage), got {value!r}")
+    seq = tuple(value)
+    for i, v in enumerate(seq):
+        if not _real(v) or not _isfinite(v):
+            raise ValueError(f"{name}[{i}]: must be a finite number, got {v!r}")
+    return tuple(float(v) for v in seq)
+
+
+def _orders(value) -> tuple:
+    """``engine_orders`` as a tuple of (order, amplitude, phase) float triples."""
+    msg = ("engine_orders: must be a sequence of (order > 0, amplitude N m, phase rad) "
+           f"triples of finite numbers, got {value!r}")
+    if isinstance(value, (str, bytes, dict, set)) or not hasattr(value, "__iter__"):
+        raise ValueError(msg)
+    out = []
+    for o in value:
+        if isinstance(o, (str, bytes, dict, set)) or not hasattr(o, "__iter__"):
+            raise ValueError(msg)
+        o = tuple(o)
+        if len(o) != 3 or not all(_real(v) and _isfinite(v) for v in o):
+            raise ValueError(msg)
+        out.append(tuple(float(v) for v in o))
+    return tuple(out)
+
+
 def _build(raw: dict, changes: dict) -> Parameters:
     names = {f.name for f in dataclasses.fields(Parameters)}
     raw = dict(raw)
     for key, value in changes.items():
         if key in _ALIASES:
             field, idx = _ALIASES[key]
+            if not _real(value):
+                raise ValueError(f"{key}: must be a finite number, got {value!r}")
             seq = list(raw[field])
             seq[idx] = value
             raw[field] = tuple(seq)
@@ -200,9 +250,9 @@ def _build(raw: dict, changes: dict) -> Parameters:
             raw[key] = tuple(value) if isinstance(value, list) else value
         else:
             raise ValueError(f"{key}: unknown parameter name (known: {sorted(names | set(_ALIASES))})")
-    for key in ("k_C", "H", "phi_p", "phi_n"):
-        raw[key] = tuple(float(v) for v in raw[key])
-    raw["engine_orders"] = tuple(tuple(float(v) for v in o) for o in raw.get("engine_orders", ()))
+    for key in STAGE_FIELDS:
+        raw[key] = _sequence(key, raw[key])
+    raw["engine_orders"] = _orders(raw.get("engine_orders", ()))
     if "T_DVE2" in changes or raw.get("T_DVE2_given", False):
         raw["T_DVE2_given"] = True
     else:
@@ -210,9 +260,23 @@ def _build(raw: dict, changes: dict) -> Parameters:
         tmp = dict(raw, T_DVE2=0.0)
         try:
             raw["T_DVE2"] = closing_T_DVE2(_Obj(tmp))
-        except (ZeroDivisionError, TypeError):  # bad radius or load: _validate names it
+        except (ZeroDivisionError, TypeError, OverflowError):  # _validate names the input
             raw["T_DVE2"] = math.nan
+        if not math.isfinite(raw["T_DVE2"]):
+            # a bad radius or load: named by _validate, unless every input is a finite number
+            # and only their combination overflows (e.g. R_ie = 1e-310)
+            _validate_inputs(raw)
+            involved = [k for k in ("T_m", "T_Di", "T_Du", "T_Do", "R_iu", "R_ou", "R_ie",
+                                    "R_oe") if k in changes] or ["T_DVE2"]
+            raise ValueError(f"{', '.join(involved)}: the load balance cannot be closed "
+                             f"(the closing T_DVE2 is {raw['T_DVE2']!r}); docs/model.md, "
+                             "section 10")
     return Parameters(**raw)
+
+
+def _validate_inputs(raw: dict) -> None:
+    """The checks of :func:`_validate` on a field dict (before the balance is closed)."""
+    _validate(_Obj(dict(raw, T_DVE2=0.0)), balance=False)
 
 
 class _Obj:
@@ -221,11 +285,18 @@ class _Obj:
 
 
 def _finite(name, v):
-    if not isinstance(v, numbers.Real) or isinstance(v, bool) or not math.isfinite(v):
+    if not _real(v) or not _isfinite(v):
         raise ValueError(f"{name}: must be a finite number, got {v!r}")
 
 
-def _validate(p: Parameters) -> None:
+def _validate(p: Parameters, balance: bool = True) -> None:
+    for name in STAGE_FIELDS:
+        if not isinstance(getattr(p, name), tuple):
+            raise ValueError(f"{name}: must be a sequence of finite numbers (one per clutch "
+                             f"stage), got {getattr(p, name)!r}")
+    if not isinstance(p.engine_orders, tuple):
+        raise ValueError(f"engine_orders: must be a sequence of (order, amplitude, phase) "
+                         f"triples, got {p.engine_orders!r}")
     for name in ("I_f", "I_h", "I_ie", "I_ou", "I_OG", "I_VE2", "k_i", "k_VE2", "k_g",
                  "R_ie", "R_oe", "R_iu", "R_ou", "b", "f_n"):
         v = getattr(p, name)
@@ -235,8 +306,7 @@ def _validate(p: Parameters) -> None:
     for name in ("sigma_C", "sigma_H", "sigma_g"):
         # +inf is allowed: the kernels then use the exact piecewise-linear law
         v = getattr(p, name)
-        if (not isinstance(v, numbers.Real) or isinstance(v, bool) or math.isnan(v)
-                or v <= 0):
+        if not _real(v) or (not _isfinite(v) and v != math.inf) or v <= 0:
             raise ValueError(f"{name}: smoothing factor must be a positive number "
                              f"(math.inf for the exact piecewise law), got {v!r}")
     for name in ("T_Pr1", "T_Pr2", "phi_Pr", "T_m", "T_p", "phi_E", "T_Di", "T_Do", "T_Du",
@@ -267,10 +337,13 @@ def _validate(p: Parameters) -> None:
             raise ValueError(f"{name}: transition angle magnitudes must be positive and "
                              f"strictly increasing, got {seq}")
     for o in p.engine_orders:
-        if len(o) != 3 or o[0] <= 0 or not all(math.isfinite(v) for v in o):
+        if (not isinstance(o, tuple) or len(o) != 3 or not all(_real(v) for v in o)
+                or not all(_isfinite(v) for v in o) or o[0] <= 0):
             raise ValueError(f"engine_orders: each entry must be (order > 0, amplitude, "
                              f"phase), got {o!r}")
-    if p.T_DVE2_given and abs(rigid_body_imbalance(p)) > MAX_IMBALANCE:
+    if not isinstance(p.case, str) or p.case not in CASES:
+        raise ValueError(f"case: {p.case!r} is not one of the paper's drag cases {CASES}")
+    if balance and p.T_DVE2_given and abs(rigid_body_imbalance(p)) > MAX_IMBALANCE:
         raise ValueError(
             f"T_DVE2: drag loads leave a rigid-body imbalance of "
             f"{rigid_body_imbalance(p):.3f} N m (limit {MAX_IMBALANCE} N m, docs/model.md, section 10); "

@@ -33,6 +33,8 @@ The ``df.attrs`` of every table here are listed in docs/architecture.md
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 import time
 
 import numpy as np
@@ -40,11 +42,11 @@ import pandas as pd
 
 from ..engine import lyapunov as lyap
 from ..engine import rk
-from ..engine.continuation import solve_and_continue
+from ..engine.continuation import TraceOptions, solve_and_continue, trace_options
 from ..engine.forces import KIND_GEAR
 from ..engine.shooting import ORBIT_RESIDUAL, TANGENT_FACTOR, nearest_orbit, return_residual
 from ..engine.starts import initial_state
-from ..engine.steady import SteadyResult, settle, steady_options
+from ..engine.steady import SteadyOptions, SteadyResult, settle, steady_options
 from ..engine.system import System
 from . import impacts as _impacts
 from .measures import classify_regime
@@ -53,6 +55,113 @@ from .parameters import Parameters
 
 COLUMNS = ("wbar", "d4_max", "d4_mean", "d4_min", "regime", "stable", "newton_iterations",
            "fold", "bifurcation") + _impacts.COLUMNS
+
+
+# ---------------------------------------------------------------- argument checks
+# The public entry points check their arguments before any work and name the argument the
+# user typed (``wbar_start``, not the engine's ``w_start``): ValueError for a bad value,
+# TypeError for a wrong ``params``.
+def _is_real(v) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+
+
+def check_number(name, v, positive=False) -> float:
+    """``v`` as a float, or a ValueError naming ``name`` (finite; > 0 if ``positive``)."""
+    try:
+        ok = _is_real(v) and math.isfinite(v) and (not positive or v > 0)
+    except OverflowError:
+        ok = False
+    if not ok:
+        raise ValueError(f"{name}: must be a {'positive ' if positive else ''}finite number, "
+                         f"got {v!r}")
+    return float(v)
+
+
+def check_integer(name, v, low=1) -> int:
+    """``v`` as an int >= ``low``, or a ValueError naming ``name``."""
+    if not isinstance(v, numbers.Integral) or isinstance(v, (bool, np.bool_)) or v < low:
+        raise ValueError(f"{name}: must be an integer >= {low}, got {v!r}")
+    return int(v)
+
+
+def check_flag(name, v) -> bool:
+    if not isinstance(v, (bool, np.bool_)):
+        raise ValueError(f"{name}: must be True or False, got {v!r}")
+    return bool(v)
+
+
+def check_params(params, allow_system=False):
+    kinds = (Parameters, Driveline, System) if allow_system else (Parameters,)
+    if not isinstance(params, kinds):
+        what = "geardyn.Parameters, a Driveline or a System" if allow_system else \
+            "geardyn.Parameters"
+        raise TypeError(f"params: expected {what} (see geardyn.paper_parameters()), got "
+                        f"{type(params).__name__}")
+
+
+def check_x0(x0, name="x0"):
+    """A start named by string is checked by the engine; a state must be numbers."""
+    if x0 is None or isinstance(x0, str):
+        return
+    try:
+        y = np.asarray(x0, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: must be 'linear', 'static' or a state array of finite "
+                         f"numbers, got {x0!r}") from None
+    if y.ndim > 2 or not np.all(np.isfinite(y)):
+        raise ValueError(f"{name}: must be 'linear', 'static' or a state array of finite "
+                         f"numbers, got {x0!r}")
+
+
+# keywords of the HBM entry points that are not TraceOptions fields
+_HBM_KEYWORDS = ("nt", "X0", "symmetry", "quadrature")
+
+
+def check_trace_options(options: dict, extra=_HBM_KEYWORDS) -> None:
+    """The tracer's keyword options (:class:`~geardyn.engine.continuation.TraceOptions`
+    fields, or ``options=TraceOptions(...)``) and the HBM keywords ``extra``, checked
+    before any work: an unknown or misspelt name is refused as a solver option by name."""
+    rest = {k: v for k, v in options.items() if k not in extra}
+    known = [f.name for f in dataclasses.fields(TraceOptions)]
+    for k in rest:
+        if k != "options" and k not in known:
+            raise ValueError(f"{k}: unknown solver option (tracer options: "
+                             f"{', '.join(known)}; also {', '.join(extra)})")
+    trace_options(rest)
+    if options.get("nt") is not None:
+        check_integer("nt", options["nt"], 1)
+    if "symmetry" in options:
+        check_flag("symmetry", options["symmetry"])
+    if "stability" in options:
+        check_flag("stability", options["stability"])
+    if "quadrature" in options and options["quadrature"] not in ("cell", "point"):
+        raise ValueError(f"quadrature: must be 'cell' or 'point', got {options['quadrature']!r}")
+    if options.get("X0") is not None:
+        try:
+            X0 = np.asarray(options["X0"], dtype=float)
+        except (TypeError, ValueError):
+            X0 = None
+        if X0 is None or X0.ndim != 2 or not np.all(np.isfinite(X0)):
+            raise ValueError(f"X0: must be a 2-D array of finite harmonics (H x n), got "
+                             f"{options['X0']!r}")
+
+
+def check_steady_options(options: dict) -> SteadyOptions:
+    """:class:`~geardyn.engine.steady.SteadyOptions` from keyword options, each value's type
+    checked first (a misspelt name or a wrong type is a ValueError naming the option)."""
+    fields = {f.name: f for f in dataclasses.fields(SteadyOptions)}
+    for name, v in options.items():
+        if name not in fields:
+            raise ValueError(f"{name}: unknown solver option (steady-state options: "
+                             f"{', '.join(fields)})")
+        default = fields[name].default
+        if isinstance(default, bool):
+            check_flag(name, v)
+        elif isinstance(default, int):
+            check_integer(name, v, 0)
+        elif v is not None or default is not None:
+            check_number(name, v)
+    return steady_options(options)
 
 
 # ------------------------------------------------------------------------------- HBM
@@ -107,13 +216,22 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
     (mm), the largest difference in delta_4 max/mean/min between the point and the true
     orbit it converges to (NaN where none is found).
     """
-    if not isinstance(params, Parameters):
-        raise TypeError("params: expected geardyn.Parameters (see geardyn.paper_parameters())")
+    check_params(params)
+    wbar_start = check_number("wbar_start", wbar_start, positive=True)
+    wbar_end = check_number("wbar_end", wbar_end, positive=True)
+    if wbar_start == wbar_end:
+        raise ValueError(f"wbar_end: must differ from wbar_start ({wbar_start!r})")
+    nmax, eta = check_integer("nmax", nmax), check_integer("eta", eta)
+    stability = check_flag("stability", stability)
+    if isinstance(verify, np.bool_):
+        verify = bool(verify)
+    if not (isinstance(verify, bool) or (isinstance(verify, str) and verify == "nearest")):
+        raise ValueError(f"verify: False, True or 'nearest', got {verify!r}")
+    measures = check_flag("measures", measures)
+    check_trace_options(options)
     sys = Driveline(params).system()
     br = solve_and_continue(sys, wbar_start, wbar_end, nmax=nmax, eta=eta,
                             stability=stability, **options)
-    if verify not in (False, True, "nearest"):
-        raise ValueError(f"verify: False, True or 'nearest', got {verify!r}")
     df = branch_table(br, params.b, measures=measures)
     if verify:
         check_orbits(df, nearest=verify == "nearest")
@@ -179,8 +297,17 @@ def hbm_sweep(params, wbar_start=0.8, wbar_end=1.05, direction="up", nmax=6, eta
     Returns a DataFrame like :func:`hbm_response`, monotonic in w_bar, plus ``jump`` and
     ``branch_index`` (row of the response table).
     """
-    if direction not in ("up", "down"):
+    if not isinstance(direction, str) or direction not in ("up", "down"):
         raise ValueError(f"direction: must be 'up' or 'down', got {direction!r}")
+    check_params(params)
+    wbar_start = check_number("wbar_start", wbar_start, positive=True)
+    wbar_end = check_number("wbar_end", wbar_end, positive=True)
+    if wbar_start == wbar_end:
+        raise ValueError(f"wbar_end: must differ from wbar_start ({wbar_start!r})")
+    if response is not None and (not isinstance(response, pd.DataFrame)
+                                 or not {"wbar", "stable"} <= set(response.columns)):
+        raise ValueError("response: must be a table of hbm_response() (traced in the sweep "
+                         f"direction), got {type(response).__name__}")
     lo, hi = sorted((wbar_start, wbar_end))
     start, end = (lo, hi) if direction == "up" else (hi, lo)
     if response is None:
@@ -222,10 +349,11 @@ def _resolve(params):
 
 
 def _check_wbar(wbar):
-    wbar = float(wbar)
-    if not np.isfinite(wbar) or wbar <= 0:
+    if isinstance(wbar, np.ndarray) and wbar.ndim == 0:
+        wbar = wbar[()]
+    if not _is_real(wbar) or not math.isfinite(wbar) or wbar <= 0:
         raise ValueError(f"wbar: normalised frequency must be positive and finite, got {wbar!r}")
-    return wbar
+    return float(wbar)
 
 
 @dataclasses.dataclass
@@ -276,13 +404,21 @@ def simulate(params, wbar, periods, x0=None, samples_per_period=128, tol=1e-6,
     t_start = time.perf_counter()
     system, dl, _ = _resolve(params)
     wbar = _check_wbar(wbar)
-    if int(periods) != periods or periods < 1:
+    if not _is_real(periods) or not math.isfinite(periods) or int(periods) != periods \
+            or periods < 1:
         raise ValueError(f"periods: must be a positive integer, got {periods!r}")
     periods = int(periods)
-    if int(samples_per_period) != samples_per_period or samples_per_period < 1:
+    if not _is_real(samples_per_period) or not math.isfinite(samples_per_period) \
+            or int(samples_per_period) != samples_per_period or samples_per_period < 1:
         raise ValueError(f"samples_per_period: must be a positive integer, got "
                          f"{samples_per_period!r}")
     spp = int(samples_per_period)
+    tol = check_number("tol", tol, positive=True)
+    if h is not None:
+        h = check_number("h", h, positive=True)
+    if not isinstance(method, str):
+        raise ValueError(f"method: must be a method name such as 'DP5' or 'RK4', got {method!r}")
+    check_x0(x0)
     w = wbar * system.omega_ref
     T = 2 * np.pi / w
     y0 = initial_state(system, w, x0)
@@ -373,7 +509,8 @@ def steady_state(params, wbar, x0=None, **options) -> dict:
     if b is None:
         b = _gear_backlash(system)
     wbar = _check_wbar(wbar)
-    opt = steady_options(_with_dense(options, b))
+    check_x0(x0)
+    opt = check_steady_options(_with_dense(options, b))
     w = wbar * system.omega_ref
     it = rk.Integrator(system, tol=opt.tol, tangent_factor=TANGENT_FACTOR)
     y = initial_state(system, w, x0)
@@ -437,16 +574,21 @@ def simulate_sweep(params, wbar, direction="up", x0=None, progress=True, **optio
     ``df.attrs``: ``final_state`` (list), ``direction``,
     ``options`` (docs/architecture.md, "DataFrame attrs").
     """
-    if direction not in ("up", "down"):
+    if not isinstance(direction, str) or direction not in ("up", "down"):
         raise ValueError(f"direction: must be 'up' or 'down', got {direction!r}")
     system, dl, b = _resolve(params)
     if b is None:
         b = _gear_backlash(system)
-    wb = np.atleast_1d(np.asarray(wbar, dtype=float)).ravel()
-    if wb.size == 0 or not np.all(np.isfinite(wb)) or np.any(wb <= 0):
-        raise ValueError("wbar: frequencies must be a non-empty list of positive numbers")
+    items = wbar.ravel().tolist() if isinstance(wbar, np.ndarray) else \
+        (list(wbar) if isinstance(wbar, (list, tuple, pd.Series)) else [wbar])
+    if not items or not all(_is_real(v) and math.isfinite(v) and v > 0 for v in items):
+        raise ValueError(f"wbar: frequencies must be a non-empty list of positive finite "
+                         f"numbers, got {wbar!r}")
+    wb = np.asarray(items, dtype=float)
     wb = np.sort(wb) if direction == "up" else np.sort(wb)[::-1]
-    opt = steady_options(_with_dense(options, b))
+    check_flag("progress", progress)
+    check_x0(x0)
+    opt = check_steady_options(_with_dense(options, b))
     it = rk.Integrator(system, tol=opt.tol, tangent_factor=TANGENT_FACTOR)
     rows_c = it.output_rows(["d4"])
     d4s = _d4_scale(system)
