@@ -14,26 +14,47 @@ nothing; a notebook run whose notebook, parameters, mode and geardyn code (pipel
 included) are all unchanged (and whose outputs exist) is not even re-executed (``--force`` re-executes it, still using the cache). Every file
 is written atomically (temporary file, then rename).
 
+``--quick``: coarse checks, same HBM results: NS at 7 frequencies (0.86-0.98) instead of
+51 for Figs. 3/4 and no N_max = 6, eta = 1 comparison, Fig. 5 without N_max = 12 and 24,
+the bifurcation NS cross-checks at the nominal ratio only and no NS threshold scan;
+statuses are then indicative only.
+
+Each notebook run executes in a worker process of its own (``geardyn.pipeline.runner``)
+into a staging folder; its outputs replace the previous ones only when it completed. One
+"started" and one "finished" line per run, a "still running" line every minute. Ctrl-C,
+SIGINT or SIGTERM: no further run starts, the runs in flight are stopped (kernels
+included) within seconds, one line says what was stopped and what is complete, and the
+next invocation resumes (complete runs are up to date). Workers exit when reproduce.py
+dies, even by SIGKILL. Dates, wall times and cache hits go to ``<out>/run.log`` (not
+tracked); the tracked outputs change only when the results do.
+
 Exit status: 0 when every notebook ran and every claim check could be evaluated, even if
 some claims are *not reproduced*: that is a finding, reported as such in REPORT.md, not a
 malfunction. 1 when a notebook failed to run (an exception) or a claim check errored.
-With ``--strict`` a claim measured as not reproduced also gives exit status 1.
+With ``--strict`` a claim measured as not reproduced also gives exit status 1. 2 for a
+bad option or output folder (one line; nothing is written). 130 / 143 when interrupted
+by SIGINT / SIGTERM.
 """
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as cf
 import dataclasses
 import os
+import signal
 import sys
 import time
-import traceback
 from pathlib import Path
 
 import geardyn  # noqa: E402,F401  (first: sets one BLAS thread, inherited by the notebook kernels)
 
 ROOT = Path(__file__).resolve().parent
 NOTEBOOK_DIR = ROOT / "notebooks"
+
+# --quick, described in these words here (--help), in the module docstring and the README
+QUICK_HELP = ("coarse checks, same HBM results: NS at 7 frequencies (0.86-0.98) instead of "
+              "51 for Figs. 3/4 and no N_max = 6, eta = 1 comparison, Fig. 5 without "
+              "N_max = 12 and 24, the bifurcation NS cross-checks at the nominal ratio only "
+              "and no NS threshold scan; statuses are then indicative only")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,14 +128,23 @@ RUNS = (
 )
 
 
+def known_ids() -> dict:
+    """Every id accepted by --only -> its run."""
+    return {c: r for r in RUNS for c in (r.id,) + r.covers}
+
+
 def select_runs(only: str | None) -> list[Run]:
-    if not only:
+    """The runs named by ``--only`` (all when not given). Raises ValueError for an empty
+    or unknown id, with the known ones."""
+    if only is None:
         return list(RUNS)
+    known = known_ids()
     wanted = [w.strip().lower() for w in only.split(",") if w.strip()]
-    known = {c: r for r in RUNS for c in (r.id,) + r.covers}
+    if not wanted:
+        raise ValueError(f"--only: no run id given (known: {', '.join(sorted(known))})")
     bad = [w for w in wanted if w not in known]
     if bad:
-        raise SystemExit(f"--only: unknown id(s) {', '.join(bad)}; known: "
+        raise ValueError(f"--only: unknown id(s) {', '.join(bad)}; known: "
                          f"{', '.join(sorted(known))}")
     ids = {known[w].id for w in wanted}
     return [r for r in RUNS if r.id in ids]
@@ -145,70 +175,215 @@ def up_to_date(run: Run, out: Path, quick: bool) -> bool:
     return ok and all((out / f).is_file() for f in run.expected_outputs())
 
 
-def execute(run: Run, out_dir: str, quick: bool, cache_dir: str, use_cache: bool,
-            force: bool = False) -> dict:
-    """Execute one notebook run with papermill; keeps the executed copy (also on failure).
+# ------------------------------------------------------------------- checking --out
+PSEUDO_FILESYSTEMS = {"proc", "sysfs", "devtmpfs", "devpts", "cgroup", "cgroup2", "debugfs",
+                      "tracefs", "securityfs", "pstore", "bpf", "configfs", "fusectl",
+                      "mqueue", "binfmt_misc", "autofs", "efivarfs", "nsfs", "rpc_pipefs"}
 
-    A run whose notebook, parameters, mode and geardyn code are unchanged since its last
-    successful execution, with all its outputs present, is not re-executed (status
-    'up to date') unless ``force``.
-    """
-    out = Path(out_dir)
-    if not force and up_to_date(run, out, quick):
-        return {"run": run.id, "notebook": run.notebook, "status": "up to date",
-                "seconds": 0.0, "error": None, "output": str(out / "notebooks" / f"{run.id}.ipynb"),
-                "output_rel": f"notebooks/{run.id}.ipynb"}
-    import papermill as pm
 
-    from geardyn.pipeline import files
-    nb_out = out / "notebooks" / f"{run.id}.ipynb"
-    nb_out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = nb_out.with_name(f".{run.id}.{os.getpid()}.tmp.ipynb")
-    claims_json = out / "claims" / f"{run.id}.json"
-    if claims_json.exists():  # a failed run must not leave the previous run's claims
-        claims_json.unlink()
-    params = dict(run.params, quick=bool(quick), out_dir=str(out), cache_dir=str(cache_dir),
-                  use_cache=bool(use_cache), run_id=run.id)
-    info = {"run": run.id, "notebook": run.notebook, "output": str(nb_out),
-            "output_rel": f"notebooks/{run.id}.ipynb", "status": "ok", "error": None}
-    t0 = time.perf_counter()
+def _filesystem_type(path: Path) -> str | None:
+    """Linux: the type of the file system holding ``path`` (from /proc/self/mountinfo)."""
     try:
-        # kernel "python3" is launched with sys.executable of this process (jupyter_client
-        # replaces the kernelspec's "python"), so the notebooks see this environment.
-        pm.execute_notebook(str(NOTEBOOK_DIR / run.notebook), str(tmp), parameters=params,
-                            kernel_name="python3", cwd=str(NOTEBOOK_DIR), progress_bar=False,
-                            log_output=False)
-    except KeyboardInterrupt:
-        tmp.unlink(missing_ok=True)
-        raise
-    except Exception as exc:  # papermill.PapermillExecutionError or kernel trouble
-        info["status"] = "failed"
-        ename = getattr(exc, "ename", type(exc).__name__)
-        evalue = getattr(exc, "evalue", str(exc))
-        info["error"] = f"{ename}: {evalue}\n" + "".join(
-            traceback.format_exception_only(type(exc), exc))[-4000:]
-    info["seconds"] = time.perf_counter() - t0
-    if tmp.exists():
-        os.replace(tmp, nb_out)
-    keyfile = out / "notebooks" / f".{run.id}.key"
-    if info["status"] == "ok":
-        files.atomic_write_text(keyfile, run_key(run, quick) + "\n")
-    else:
-        keyfile.unlink(missing_ok=True)
-    return info
+        lines = Path("/proc/self/mountinfo").read_text().splitlines()
+    except OSError:
+        return None
+    best, kind = "", None
+    p = str(path)
+    for line in lines:
+        left, _, right = line.partition(" - ")
+        fields = left.split()
+        if len(fields) < 5 or not right:
+            continue
+        mount = fields[4].replace("\\040", " ")
+        if (p == mount or p.startswith(mount.rstrip("/") + "/")) and len(mount) >= len(best):
+            best, kind = mount, right.split()[0]
+    return kind
+
+
+def check_folder(option: str, value: str) -> Path:
+    """``value`` as an absolute folder path that exists or can be created, without creating
+    it; a ValueError naming ``option`` otherwise."""
+    if not value or not value.strip():
+        raise ValueError(f"{option}: empty path")
+    path = Path(value).expanduser()
+    path = Path(os.path.abspath(path))
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{option}: {value} exists and is not a folder")
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ValueError(f"{option}: {value} cannot be a folder ({probe} is not a folder)")
+    kind = _filesystem_type(probe.resolve())
+    if kind in PSEUDO_FILESYSTEMS:
+        raise ValueError(f"{option}: {value} cannot be a folder ({probe} is on the {kind} "
+                         "pseudo file system)")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        what = "is not writable" if probe == path else f"cannot be created in {probe}"
+        raise ValueError(f"{option}: {value} {what} (permission denied)")
+    return path
+
+
+# ------------------------------------------------------------------------- the runs
+def _repr_path(path: Path) -> str:
+    """How the notebooks are given (and the executed copies record) a path: relative to
+    the notebooks' folder (their working directory) when inside the repository."""
+    try:
+        path.relative_to(ROOT)
+    except ValueError:
+        return str(path)
+    return os.path.relpath(path, NOTEBOOK_DIR)
+
+
+def worker_spec(run: Run, out: Path, cache_dir: Path, quick: bool, use_cache: bool) -> dict:
+    from geardyn.pipeline import runner
+    staging = out / runner.STAGING / f"{run.id}.{os.getpid()}"   # the worker renames it
+    return {"run": run.id, "notebook": run.notebook,
+            "notebook_path": str(NOTEBOOK_DIR / run.notebook), "out": str(out),
+            "staging": str(staging), "out_repr": _repr_path(out),
+            "cache_dir": str(cache_dir), "cache_repr": _repr_path(cache_dir),
+            "cwd": str(NOTEBOOK_DIR), "root": str(ROOT), "key": run_key(run, quick),
+            "expected": list(run.expected_outputs()), "parent": os.getpid(),
+            "quick": bool(quick), "use_cache": bool(use_cache), "params": dict(run.params)}
+
+
+def _launch(spec: dict, out: Path, n: int):
+    from geardyn.pipeline import runner
+    staging = Path(spec["staging"] + f".{n}")   # unique per launch in this invocation
+    spec = dict(spec, staging=str(staging), staging_param=_repr_path(staging))
+    spec["params"] = dict(spec["params"], quick=spec["quick"], out_dir=spec["staging_param"],
+                          cache_dir=spec["cache_repr"], use_cache=spec["use_cache"],
+                          run_id=spec["run"])
+    return runner.start(spec, out / ".logs" / f"{spec['run']}.log")
+
+
+class Interrupted(Exception):
+    pass
+
+
+def _fmt(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds >= 10 else f"{seconds:.1f} s"
+
+
+def execute_all(runs: list[Run], out: Path, cache_dir: Path, quick: bool, use_cache: bool,
+                jobs: int, progress_every: float, say) -> tuple[list, dict | None]:
+    """Run ``runs`` (most expensive first) in at most ``jobs`` workers. Returns (infos,
+    interruption): interruption is None, or what was stopped when a SIGINT/SIGTERM/SIGHUP
+    arrived (no run is started after it; the runs in flight are stopped)."""
+    from geardyn.pipeline import runner
+
+    pending = sorted(runs, key=lambda r: -r.cost)
+    running: dict[str, tuple] = {}
+    infos, caught = [], []
+    total = len(runs)
+
+    def on_signal(signum, frame):
+        caught.append(signum)
+
+    previous = {s: signal.signal(s, on_signal) for s in runner.STOP_SIGNALS}
+    try:
+        n = 0
+        while (pending or running) and not caught:
+            while pending and len(running) < jobs and not caught:
+                r = pending.pop(0)
+                n += 1
+                w = _launch(worker_spec(r, out, cache_dir, quick, use_cache), out, n)
+                running[r.id] = (r, w, w.started)
+                say(f"       {r.id:6s} started ({r.notebook})")
+            time.sleep(0.1)
+            for rid, (r, w, last) in list(running.items()):
+                rc = w.poll()
+                if rc is None:
+                    if time.monotonic() - last >= progress_every:
+                        cell = f", cell {w.cell[0]}/{w.cell[1]}" if w.cell else ""
+                        say(f"       {rid:6s} still running, {w.seconds:.0f} s{cell}")
+                        running[rid] = (r, w, time.monotonic())
+                    continue
+                del running[rid]
+                info = w.result or {
+                    "run": rid, "notebook": r.notebook, "status": "failed", "problems": [],
+                    "seconds": w.seconds, "output": "", "output_rel": "(no executed copy)",
+                    "error": f"the worker process exited with status {rc} without a result"}
+                info["seconds"] = w.seconds
+                info["log"] = str(w.log)
+                infos.append(info)
+                for p in info.get("problems") or []:
+                    say(f"       {rid:6s} {p}")
+                msg = (f"[{len(infos)}/{total}] {rid:6s} finished in {_fmt(info['seconds'])}: "
+                       f"{info['status']}  -> {info['output_rel']}")
+                if info["status"] == "failed":
+                    msg += "\n    " + ((info["error"] or "").splitlines() or ["(no message)"])[0]
+                    msg += f"\n    (log: {_repr_path(Path(w.log))})"
+                say(msg)
+        if not caught:
+            return infos, None
+        stopped = sorted(running)
+        left = runner.stop_all([w for _, w, _ in running.values()])
+        return infos, {"signal": caught[0], "stopped": stopped,
+                       "not_started": [r.id for r in pending], "survivors": left}
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def _remove_temporaries(folders, since: float) -> None:
+    """Temporary files of atomic writes cut short by the interruption (our workers are
+    gone: whatever is left newer than the invocation is theirs)."""
+    for d in folders:
+        if not d.is_dir():
+            continue
+        for f in d.rglob(".*.tmp*"):
+            try:
+                if f.is_file() and f.stat().st_mtime >= since:
+                    f.unlink()
+            except OSError:
+                pass
+
+
+def write_run_log(out: Path, started: str, args, results: list, interruption, total: float):
+    """``<out>/run.log`` (not tracked): what this invocation did, with its times."""
+    from geardyn.pipeline import files
+    lines = [f"reproduce.py started {started}, {'quick' if args.quick else 'full'} mode, "
+             f"{args.jobs} job(s), python {sys.executable}, total {total:.1f} s", ""]
+    lines.append(f"{'run':7s} {'status':11s} {'wall s':>8s} {'hits':>5s} {'misses':>6s} "
+                 f"{'computed s':>10s}  executed copy / error")
+    for i in results:
+        c = i.get("cache") or {}
+        lines.append(f"{i['run']:7s} {i['status']:11s} {i.get('seconds', 0.0):8.1f} "
+                     f"{c.get('hits', ''):>5} {c.get('misses', ''):>6} "
+                     f"{c.get('computed_seconds', float('nan')):10.1f}  {i['output_rel']}")
+        for p in i.get("problems") or []:
+            lines.append(f"        {p}")
+        if i["status"] == "failed":
+            lines += ["        " + e for e in (i.get("error") or "").splitlines()[:20]]
+            lines.append(f"        log: {i.get('log', '')}")
+    if interruption:
+        lines += ["", f"interrupted by {signal.Signals(interruption['signal']).name}: stopped "
+                  f"{', '.join(interruption['stopped']) or 'none'}; not started "
+                  f"{', '.join(interruption['not_started']) or 'none'}"]
+    files.atomic_write_text(out / "run.log", "\n".join(lines) + "\n")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit status 2
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
 def parse_args(argv=None):
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
+        prog="reproduce.py",
         description=__doc__.split("\n\n")[0],
         epilog="Exit status: 0 if every selected notebook ran and every claim check could "
                "be evaluated (claims that are not reproduced are reported in REPORT.md, "
                "they are results, not failures); 1 if a notebook failed to run or a claim "
                "check errored; with --strict also 1 if a claim measured in this run is "
-               "not reproduced.",
+               "not reproduced; 2 for a bad option (nothing is written); 130 / 143 when "
+               "interrupted by SIGINT (Ctrl-C) / SIGTERM (the runs in flight are stopped, "
+               "the outputs of complete runs kept; run again to resume).",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true",
-                    help="coarse grids (minutes instead of the full run; statuses indicative)")
+    ap.add_argument("--quick", action="store_true", help=QUICK_HELP)
     ap.add_argument("--only", metavar="IDS",
                     help="comma-separated figure ids, e.g. fig05,fig11 (see --list)")
     ap.add_argument("--jobs", "-j", type=int, default=min(4, os.cpu_count() or 1),
@@ -225,9 +400,21 @@ def parse_args(argv=None):
                          "from the cache unless --no-cache)")
     ap.add_argument("--strict", action="store_true",
                     help="also exit 1 when a claim measured in this run is not reproduced")
+    ap.add_argument("--progress-every", type=float, default=60.0, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.jobs < 1:
         ap.error("--jobs: must be at least 1")
+    if not args.progress_every > 0:
+        ap.error("--progress-every: must be positive")
+    if args.list:
+        return args
+    try:
+        args.runs = select_runs(args.only)
+        args.out = check_folder("--out", args.out)
+        args.cache_dir = check_folder("--cache-dir", args.cache_dir) if args.cache_dir \
+            else args.out / ".cache"
+    except ValueError as exc:
+        ap.error(str(exc))
     return args
 
 
@@ -239,66 +426,66 @@ def main(argv=None) -> int:
             print(f"{r.id:7s} {r.notebook:34s} {','.join(r.covers):40s} "
                   f"{ {k: v for k, v in r.params.items() if k != 'labels'} }")
         return 0
-    runs = select_runs(args.only)
-    out = Path(args.out).resolve()
-    cache_dir = Path(args.cache_dir).resolve() if args.cache_dir else out / ".cache"
+    import datetime as _dt
+
+    from geardyn.pipeline import report, runner
+
+    def say(msg):
+        print(msg, flush=True)
+
+    runs, out, cache_dir = args.runs, args.out, args.cache_dir
+    t_start, wall_start = time.perf_counter(), time.time()
+    started = _dt.datetime.now().isoformat(timespec="seconds")
     out.mkdir(parents=True, exist_ok=True)
-    from tqdm import tqdm
-
-    from geardyn.pipeline import report
-
-    order = sorted(runs, key=lambda r: -r.cost)
+    runner.clean_stale_staging(out)
     mode = "quick" if args.quick else "full"
-    print(f"reproduce.py: {len(runs)} notebook run(s), {mode} mode, {args.jobs} job(s), "
-          f"output {out}, cache {'off' if args.no_cache else cache_dir}", flush=True)
-    t_start = time.perf_counter()
-    results = []
-    bar = tqdm(total=len(runs), unit="nb", disable=not sys.stderr.isatty())
-
-    def done(info):
-        results.append(info)
-        bar.update(1)
-        msg = (f"[{len(results)}/{len(runs)}] {info['run']:6s} {info['status']:10s} "
-               f"{info['seconds']:7.1f} s  -> {info['output_rel']}")
-        if info["status"] == "failed":
-            msg += "\n    " + ((info["error"] or "").splitlines() or ["(no message)"])[0]
-        tqdm.write(msg) if not bar.disable else print(msg, flush=True)
-
-    call = dict(out_dir=str(out), quick=args.quick, cache_dir=str(cache_dir),
-                use_cache=not args.no_cache, force=args.force or args.no_cache)
-    if args.jobs == 1 or len(runs) == 1:
-        for r in order:
-            print(f"       {r.id:6s} started ({r.notebook})", flush=True)
-            done(execute(r, **call))
-    else:
-        with cf.ProcessPoolExecutor(max_workers=min(args.jobs, len(runs))) as pool:
-            futs = {pool.submit(execute, r, **call): r for r in order}
-            try:
-                for f in cf.as_completed(futs):
-                    try:
-                        info = f.result()
-                    except Exception as exc:  # the worker process itself died
-                        r = futs[f]
-                        info = {"run": r.id, "notebook": r.notebook, "status": "failed",
-                                "seconds": float("nan"), "error": repr(exc),
-                                "output": "", "output_rel": f"notebooks/{r.id}.ipynb"}
-                    done(info)
-            except KeyboardInterrupt:
-                for f in futs:
-                    f.cancel()
-                raise
-    bar.close()
+    force = args.force or args.no_cache
+    fresh = [r for r in runs if not force and up_to_date(r, out, args.quick)]
+    todo = [r for r in runs if r not in fresh]
+    say(f"reproduce.py: {len(runs)} notebook run(s), {mode} mode, {args.jobs} job(s), "
+        f"output {out}, cache {'off' if args.no_cache else cache_dir}")
+    if fresh:
+        say(f"       up to date (not re-run): {', '.join(r.id for r in fresh)}")
+    results, interruption = execute_all(todo, out, cache_dir, args.quick, not args.no_cache,
+                                        args.jobs, args.progress_every, say)
+    results += [{"run": r.id, "notebook": r.notebook, "status": "up to date",
+                 "seconds": 0.0, "error": None, "output_rel": f"notebooks/{r.id}.ipynb",
+                 "output": str(out / "notebooks" / f"{r.id}.ipynb")} for r in fresh]
     results.sort(key=lambda i: [r.id for r in RUNS].index(i["run"]))
+    runner.clean_stale_staging(out)
+    if interruption:
+        _remove_temporaries([out, cache_dir], wall_start - 1.0)
+        write_run_log(out, started, args, results, interruption,
+                      time.perf_counter() - t_start)
+        name = signal.Signals(interruption["signal"]).name
+        done = [i["run"] for i in results if i["status"] in ("ok", "up to date")]
+        say(f"reproduce.py: interrupted by {name} after {time.perf_counter() - t_start:.0f} s: "
+            f"stopped {', '.join(interruption['stopped']) or 'nothing in flight'}"
+            f"{'; not started ' + ', '.join(interruption['not_started']) if interruption['not_started'] else ''}"
+            f"; complete: {', '.join(done) or 'none'} (outputs of complete runs kept; run "
+            "again to resume)"
+            + (f"; WARNING: processes {interruption['survivors']} did not stop"
+               if interruption["survivors"] else ""))
+        return 128 + int(interruption["signal"])
     path = report.write_report(out, results)
     st = report.claims_status(out)
-    ran = {i["run"] for i in results if i["status"] in ("ok", "up to date")}
-    mine = st[st["run"].isin(ran)]
-    counts = mine["status"].value_counts().to_dict()
-    print(f"claims measured in this run: " + ", ".join(
-        f"{counts.get(s, 0)} {s}" for s in report.STATUSES if s != "not run")
-          + f"; report: {path}; total {time.perf_counter() - t_start:.1f} s", flush=True)
+    counts = st["status"].value_counts().to_dict()
+    overall = ", ".join(f"{counts.get(s, 0)} {s}" for s in report.STATUSES)
+    ran = {i["run"] for i in results if i["status"] == "ok"}
+    selected = {i["run"] for i in results if i["status"] in ("ok", "up to date")}
+    total = time.perf_counter() - t_start
+    write_run_log(out, started, args, results, None, total)
+    if not todo:
+        say(f"up to date: nothing re-run ({len(fresh)} run(s) unchanged); claims: {overall}; "
+            f"report: {path}; total {total:.1f} s")
+    else:
+        mine = st[st["run"].isin(ran)]["status"].value_counts().to_dict()
+        say(f"claims measured in this run ({len(ran)} of {len(runs)} run(s) re-run): "
+            + ", ".join(f"{mine.get(s, 0)} {s}" for s in report.STATUSES if s != "not run")
+            + f"; all claims: {overall}; report: {path}; total {total:.1f} s")
     problems = report.exit_problems(out, results)
     if args.strict:
+        mine = st[st["run"].isin(selected)]
         problems += [f"claim {c} not reproduced (--strict)"
                      for c in mine.loc[mine["status"] == "not reproduced", "id"]]
     for p in problems:

@@ -41,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import datetime as _dt
 import math
+import platform
 import sys
 import traceback
 from pathlib import Path
@@ -216,16 +217,28 @@ class ClaimRecorder:
         return pd.DataFrame(rows)
 
     def save(self) -> Path:
+        """Write ``claims/<run>.json`` and its untracked companion ``claims/.<run>.run.json``.
+
+        ``claims/<run>.json`` holds only what the results determine (claims, notes, code
+        versions, the interpreter's version, the compute seconds of the cached results),
+        so re-running with unchanged results rewrites it byte for byte. What belongs to
+        this execution (its time, the interpreter's path, cache hits and misses, cache
+        problems) goes to the companion file (git-ignored; collected into the run log by
+        reproduce.py).
+        """
         data = {
             "run": self.run, "notebook": self.notebook, "quick": self.quick,
-            "created": _dt.datetime.now().isoformat(timespec="seconds"),
             "code_version": files.code_version(),
             "pipeline_version": files.pipeline_version(),
-            "python": sys.executable,
-            "cache": self.cache.summary() if self.cache is not None else None,
+            "python": f"{platform.python_implementation()} {platform.python_version()}",
+            "cache": self.cache.results_summary() if self.cache is not None else None,
             "claims": list(self.results.values()),
             "extra": files.to_jsonable(self.extra),
         }
+        run = {"run": self.run, "created": _dt.datetime.now().isoformat(timespec="seconds"),
+               "python": sys.executable,
+               "cache": self.cache.summary() if self.cache is not None else None}
+        files.atomic_write_json(self.out_dir / "claims" / f".{self.run}.run.json", run)
         return files.atomic_write_json(self.out_dir / "claims" / f"{self.run}.json", data)
 
 

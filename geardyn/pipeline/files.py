@@ -21,7 +21,9 @@ Result cache: ``key = sha256(json({name, inputs, code_version}))`` with
 Entries live in ``<root>/<name>/<key>.pkl`` (pickle of value + metadata) with a
 readable ``<key>.json`` beside it (inputs, compute seconds, creation time), written
 atomically, so parallel notebook runs can share one cache. An entry that cannot be
-read is treated as a miss and recomputed. Exceptions are never cached.
+read (truncated, garbage, or pickled by incompatible code) is reported in one line (a
+:class:`CacheWarning` naming the file, also kept in ``cache.problems``), removed with its
+sidecar, and recomputed. Exceptions are never cached.
 """
 from __future__ import annotations
 
@@ -208,6 +210,10 @@ def _safe_dirname(name: str) -> str:
 
 
 # ---------------------------------------------------------------------------------- cache
+class CacheWarning(UserWarning):
+    """A cache entry could not be read (it is removed and recomputed)."""
+
+
 @dataclasses.dataclass
 class CacheEvent:
     """One cached call: whether it hit, its compute time (when it was computed)."""
@@ -233,6 +239,7 @@ class Cache:
         self.enabled = bool(enabled)
         self.version = version if version is not None else code_version()
         self.events: list[CacheEvent] = []
+        self.problems: list[str] = []  # one line per unreadable entry found (and removed)
 
     # -- low level
     def key(self, name: str, inputs) -> str:
@@ -246,15 +253,34 @@ class Cache:
         """(hit, value, meta); a missing or unreadable entry gives (False, None, None)."""
         if not self.enabled:
             return False, None, None
-        pkl, _ = self._paths(name, self.key(name, inputs))
+        pkl, side = self._paths(name, self.key(name, inputs))
         try:
             with open(pkl, "rb") as fh:
                 entry = pickle.load(fh)
+            if not isinstance(entry, dict) or not isinstance(entry.get("meta"), dict) \
+                    or "value" not in entry:
+                raise ValueError("not a cache entry (no value and meta)")
             return True, entry["value"], entry["meta"]
         except FileNotFoundError:
             return False, None, None
-        except Exception:  # corrupt or incompatible entry: recompute
+        except Exception as exc:  # truncated, garbage or incompatible entry: recompute
+            self._discard(pkl, side, exc)
             return False, None, None
+
+    def _discard(self, pkl: Path, side: Path, exc: Exception) -> None:
+        """Report an unreadable entry in one line, remove it and its sidecar."""
+        try:
+            where = pkl.relative_to(self.root)
+        except ValueError:
+            where = pkl
+        reason = f"{type(exc).__name__}: {exc}".splitlines()[0][:120]
+        line = (f"cache: entry {self.root.name}/{where} is unreadable ({reason}); removed, "
+                "recomputing")
+        for f in (pkl, side):
+            with contextlib.suppress(OSError):
+                f.unlink()
+        self.problems.append(line)
+        warnings.warn(line, CacheWarning, stacklevel=4)
 
     def put(self, name: str, inputs, value, meta: dict | None = None) -> str:
         """Store ``value`` (pickled) and a readable JSON sidecar; returns the key."""
@@ -311,9 +337,19 @@ class Cache:
         return self.events[-1] if self.events else None
 
     def summary(self) -> dict:
-        """Counts and seconds of this session's calls (for the report)."""
+        """Counts and seconds of this session's calls (for the run log: they depend on
+        what was in the cache, not only on the results)."""
         hits = [e for e in self.events if e.hit]
         miss = [e for e in self.events if not e.hit]
         return {"hits": len(hits), "misses": len(miss),
                 "computed_seconds": float(sum(e.seconds for e in miss)),
+                "problems": list(self.problems),
                 "events": [dataclasses.asdict(e) for e in self.events]}
+
+    def results_summary(self) -> dict:
+        """What the results cost, the same whether they were computed now or loaded:
+        the number of cached calls and the compute seconds of their results (the seconds
+        of the original computation on a hit)."""
+        return {"calls": len(self.events),
+                "seconds": float(sum(e.seconds for e in self.events
+                                     if math.isfinite(e.seconds)))}

@@ -23,7 +23,6 @@ PDF (info "Subject"). All files are written atomically (:mod:`geardyn.pipeline.f
 """
 from __future__ import annotations
 
-import datetime as _dt
 import io as _io
 import json
 from pathlib import Path
@@ -330,12 +329,12 @@ def time_history_figure(panels, b: float = 1e-4, hbm_markers: int = 48):
 
 def figure_metadata(name: str, settings: dict, title: str | None = None,
                     data_columns=None) -> dict:
-    """The metadata record of a figure: name, title, time, geardyn code version, settings."""
+    """The metadata record of a figure: name, title, geardyn code version, settings (no
+    date: a figure redrawn from unchanged results is the same file)."""
     from .. import __version__
     return {
         "figure": name,
         "title": title,
-        "created": _dt.datetime.now().isoformat(timespec="seconds"),
         "geardyn_version": __version__,
         "code_version": files.code_version(),
         "data_columns": list(data_columns) if data_columns is not None else None,
@@ -364,7 +363,7 @@ def save_figure(fig, out_dir, name: str, data: pd.DataFrame, settings: dict,
     paths["png"] = files.atomic_write_bytes(out_dir / f"{name}.png", buf.getvalue())
     buf = _io.BytesIO()
     fig.savefig(buf, format="pdf", metadata={"Title": title or name, "Subject": text,
-                                             "Creator": "geardyn",
+                                             "Creator": "geardyn", "CreationDate": None,
                                              "Keywords": f"code_version={meta['code_version']}"})
     paths["pdf"] = files.atomic_write_bytes(out_dir / f"{name}.pdf", buf.getvalue())
     paths["csv"] = files.atomic_write_csv(out_dir / f"{name}.csv", data)
