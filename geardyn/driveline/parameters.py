@@ -202,10 +202,15 @@ def _isfinite(v) -> bool:
         return False
 
 
+def _iterable(value, ndim=1) -> bool:
+    """A list, tuple or ``ndim``-dimensional array (not a string, mapping or set)."""
+    return (not isinstance(value, (str, bytes, dict, set)) and hasattr(value, "__iter__")
+            and getattr(value, "ndim", ndim) == ndim)
+
+
 def _sequence(name, value) -> tuple:
     """``value`` as a tuple of floats, or a ValueError naming ``name``."""
-    if isinstance(value, (str, bytes, dict, set)) or not hasattr(value, "__iter__") \
-            or getattr(value, "ndim", 1) != 1:
+    if not _iterable(value):
         raise ValueError(f"{name}: must be a sequence of finite numbers (one per clutch "
                          f"stage), got {value!r}")
     seq = tuple(value)
@@ -219,11 +224,11 @@ def _orders(value) -> tuple:
     """``engine_orders`` as a tuple of (order, amplitude, phase) float triples."""
     msg = ("engine_orders: must be a sequence of (order > 0, amplitude N m, phase rad) "
            f"triples of finite numbers, got {value!r}")
-    if isinstance(value, (str, bytes, dict, set)) or not hasattr(value, "__iter__"):
+    if not (_iterable(value) or _iterable(value, 2)):
         raise ValueError(msg)
     out = []
     for o in value:
-        if isinstance(o, (str, bytes, dict, set)) or not hasattr(o, "__iter__"):
+        if not _iterable(o):
             raise ValueError(msg)
         o = tuple(o)
         if len(o) != 3 or not all(_real(v) and _isfinite(v) for v in o):
@@ -253,6 +258,7 @@ def _build(raw: dict, changes: dict) -> Parameters:
     for key in STAGE_FIELDS:
         raw[key] = _sequence(key, raw[key])
     raw["engine_orders"] = _orders(raw.get("engine_orders", ()))
+    _validate_inputs(raw)   # every field a finite number of the right kind, before arithmetic
     if "T_DVE2" in changes or raw.get("T_DVE2_given", False):
         raw["T_DVE2_given"] = True
     else:
@@ -263,9 +269,8 @@ def _build(raw: dict, changes: dict) -> Parameters:
         except (ZeroDivisionError, TypeError, OverflowError):  # _validate names the input
             raw["T_DVE2"] = math.nan
         if not math.isfinite(raw["T_DVE2"]):
-            # a bad radius or load: named by _validate, unless every input is a finite number
-            # and only their combination overflows (e.g. R_ie = 1e-310)
-            _validate_inputs(raw)
+            # every input is a finite number, only their combination overflows
+            # (e.g. R_ie = 1e-310)
             involved = [k for k in ("T_m", "T_Di", "T_Du", "T_Do", "R_iu", "R_ou", "R_ie",
                                     "R_oe") if k in changes] or ["T_DVE2"]
             raise ValueError(f"{', '.join(involved)}: the load balance cannot be closed "

@@ -105,7 +105,7 @@ def check_x0(x0, name="x0"):
         return
     try:
         y = np.asarray(x0, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ValueError(f"{name}: must be 'linear', 'static' or a state array of finite "
                          f"numbers, got {x0!r}") from None
     if y.ndim > 2 or not np.all(np.isfinite(y)):
@@ -139,7 +139,7 @@ def check_trace_options(options: dict, extra=_HBM_KEYWORDS) -> None:
     if options.get("X0") is not None:
         try:
             X0 = np.asarray(options["X0"], dtype=float)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             X0 = None
         if X0 is None or X0.ndim != 2 or not np.all(np.isfinite(X0)):
             raise ValueError(f"X0: must be a 2-D array of finite harmonics (H x n), got "

@@ -293,8 +293,9 @@ def clean_stale_staging(out: Path) -> None:
 class _Stopper:
     """Stops this worker's kernel and exits, once (signal handler or parent watcher)."""
 
-    def __init__(self, staging: Path):
-        self.staging = staging
+    def __init__(self, staging: Path, cache_dir: Path):
+        self.staging, self.cache_dir = staging, cache_dir
+        self.started = time.time()
         self.lock = threading.Lock()
 
     def __call__(self, signum, frame=None):
@@ -303,6 +304,12 @@ class _Stopper:
         try:
             stop_processes(descendants(os.getpid()), KERNEL_GRACE)
             shutil.rmtree(self.staging, ignore_errors=True)
+            # cache entries the killed kernel was writing (files.atomic_open's temporaries;
+            # the workers stop together, so whatever temporary is this recent is theirs)
+            for f in self.cache_dir.glob("*/.*.tmp"):
+                with contextlib.suppress(OSError):
+                    if f.stat().st_mtime >= self.started - 1.0:
+                        f.unlink()
         finally:
             os._exit(128 + int(signum))
 
@@ -475,7 +482,7 @@ def worker_main(spec: dict) -> int:
             chan.flush()
 
     staging = Path(spec["staging"])
-    stopper = _Stopper(staging)
+    stopper = _Stopper(staging, Path(spec["cache_dir"]))
     for s in STOP_SIGNALS:
         signal.signal(s, stopper)
     parent = int(spec["parent"])

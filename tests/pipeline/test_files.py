@@ -84,13 +84,39 @@ def test_cache_hit_and_miss(tmp_path):
     assert (s["hits"], s["misses"]) == (1, 4)
 
 
-def test_cache_corrupt_entry_recomputed(tmp_path):
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "empty", "not an entry"])
+def test_cache_corrupt_entry_reported_removed_recomputed(tmp_path, damage):
+    import pickle
     cache = gio.Cache(tmp_path, version="v1")
     cache.call(np.linspace, 0.0, 1.0, 5)
     pkl = next(tmp_path.rglob("*.pkl"))
-    pkl.write_bytes(b"not a pickle")
-    out = cache.call(np.linspace, 0.0, 1.0, 5)
-    assert not cache.last.hit and np.allclose(out, np.linspace(0, 1, 5))
+    side = pkl.with_suffix(".json")
+    assert side.is_file()
+    good = pkl.read_bytes()
+    pkl.write_bytes({"garbage": b"not a pickle", "truncated": good[:len(good) // 2],
+                     "empty": b"", "not an entry": pickle.dumps([1, 2])}[damage])
+    fresh = gio.Cache(tmp_path, version="v1")     # a new run finds the damaged entry
+    with pytest.warns(gio.CacheWarning) as rec:
+        out = fresh.call(np.linspace, 0.0, 1.0, 5)
+    assert not fresh.last.hit and np.allclose(out, np.linspace(0, 1, 5))
+    lines = [str(w.message) for w in rec]
+    assert len(lines) == 1 and pkl.name in lines[0] and "removed, recomputing" in lines[0]
+    assert "\n" not in lines[0] and fresh.problems == lines
+    assert fresh.summary()["problems"] == lines
+    # recomputed and stored again (with its sidecar): the next call hits
+    assert pkl.read_bytes() != b"" and side.is_file()
+    again = gio.Cache(tmp_path, version="v1")
+    again.call(np.linspace, 0.0, 1.0, 5)
+    assert again.last.hit and again.problems == []
+
+
+def test_cache_results_summary_is_the_same_on_a_hit(tmp_path):
+    a = gio.Cache(tmp_path, version="v1")
+    a.call(np.linspace, 0.0, 1.0, 5)
+    b = gio.Cache(tmp_path, version="v1")
+    b.call(np.linspace, 0.0, 1.0, 5)
+    assert b.last.hit and a.results_summary() == b.results_summary()
+    assert a.summary()["misses"] == 1 and b.summary()["hits"] == 1
 
 
 def _package(tmp_path):
