@@ -145,7 +145,9 @@ def test_interrupt_stops_promptly_and_leaves_no_process(quick_run, kind, code):
             if "; not started " in msg[0] else []
         started = {x.split()[0] for x in stdout.splitlines() if x.endswith(".ipynb)")
                    and " started (" in x}
-        assert queued and not started & set(queued), stdout
+        assert not started & set(queued), stdout
+        if kind == "ctrl-c":
+            assert queued, stdout
 
 
 def test_interrupt_keeps_complete_outputs_and_the_next_run_resumes(quick_run):

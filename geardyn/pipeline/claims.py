@@ -242,6 +242,18 @@ class ClaimRecorder:
         return files.atomic_write_json(self.out_dir / "claims" / f"{self.run}.json", data)
 
 
+WALL_TIME_COLUMNS = ("seconds", "shooting_seconds")
+
+
+def without_wall_times(df: pd.DataFrame) -> pd.DataFrame:
+    """``df`` without the wall-time columns of uncached computations (NS rows:
+    ``seconds``, ``shooting_seconds``): they change from one execution to the next while
+    the results do not, so they stay out of the tracked outputs (attrs kept)."""
+    out = df.drop(columns=[c for c in WALL_TIME_COLUMNS if c in df.columns])
+    out.attrs.update(df.attrs)
+    return out
+
+
 def dataframe_markdown(df: pd.DataFrame, floatfmt: str = ".4g") -> str:
     """A DataFrame as a markdown table (no extra dependency)."""
     def cell(v):

@@ -361,13 +361,38 @@ def clean_notebook(nb: dict, mapping) -> dict:
         for k in ("start_time", "end_time", "duration", "input_path", "output_path", "cwd",
                   "environment_variables"):
             pm.pop(k, None)
-    for cell in nb.get("cells", []):
+    for i, cell in enumerate(nb.get("cells", [])):
         cm = cell.get("metadata", {})
         cm.pop("execution", None)
         if isinstance(cm.get("papermill"), dict):
             for k in ("start_time", "end_time", "duration"):
                 cm["papermill"].pop(k, None)
+        if "injected-parameters" in (cm.get("tags") or []):
+            cell["id"] = "injected-parameters"     # papermill draws a random id
+        if "outputs" in cell:
+            cell["outputs"] = _coalesce_streams(cell["outputs"])
     return _replace_strings(nb, mapping)
+
+
+def _coalesce_streams(outputs: list) -> list:
+    """Consecutive stream outputs of one name as one output: how the kernel's prints are
+    cut into messages depends on timing, not on what was printed."""
+    merged = []
+    for o in outputs:
+        if (o.get("output_type") == "stream" and merged
+                and merged[-1].get("output_type") == "stream"
+                and merged[-1].get("name") == o.get("name")):
+            text = "".join(merged[-1]["text"]) + "".join(o["text"])
+            merged[-1] = dict(merged[-1], text=text)
+        else:
+            if o.get("output_type") == "stream":
+                o = dict(o, text="".join(o["text"]) if isinstance(o["text"], list)
+                         else o["text"])
+            merged.append(o)
+    for o in merged:   # nbformat's on-disk form: a list of lines
+        if o.get("output_type") == "stream" and isinstance(o["text"], str):
+            o["text"] = o["text"].splitlines(keepends=True)
+    return merged
 
 
 def path_mapping(spec: dict) -> list[tuple[str, str]]:
