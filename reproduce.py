@@ -37,6 +37,17 @@ by SIGINT / SIGTERM.
 """
 from __future__ import annotations
 
+if __name__ == "__main__":   # an interrupt before the runs start (imports): one line, no traceback
+    import signal as _signal
+    import sys as _sys
+
+    def _early_stop(signum, frame):
+        print(f"reproduce.py: interrupted by {_signal.Signals(signum).name} before any run "
+              "started", file=_sys.stderr, flush=True)
+        _sys.exit(128 + signum)
+    for _s in (_signal.SIGINT, _signal.SIGTERM):
+        _signal.signal(_s, _early_stop)
+
 import argparse
 import dataclasses
 import os
@@ -239,7 +250,7 @@ def _repr_path(path: Path) -> str:
 
 def worker_spec(run: Run, out: Path, cache_dir: Path, quick: bool, use_cache: bool) -> dict:
     from geardyn.pipeline import runner
-    staging = out / runner.STAGING / f"{run.id}.{os.getpid()}"   # the worker renames it
+    staging = out / runner.STAGING / run.id   # + ".<n>.<pid of reproduce.py>" at launch
     return {"run": run.id, "notebook": run.notebook,
             "notebook_path": str(NOTEBOOK_DIR / run.notebook), "out": str(out),
             "staging": str(staging), "out_repr": _repr_path(out),
@@ -251,7 +262,7 @@ def worker_spec(run: Run, out: Path, cache_dir: Path, quick: bool, use_cache: bo
 
 def _launch(spec: dict, out: Path, n: int):
     from geardyn.pipeline import runner
-    staging = Path(spec["staging"] + f".{n}")   # unique per launch in this invocation
+    staging = Path(spec["staging"] + f".{n}.{os.getpid()}")   # unique; a stale one: dead pid
     spec = dict(spec, staging=str(staging), staging_param=_repr_path(staging))
     spec["params"] = dict(spec["params"], quick=spec["quick"], out_dir=spec["staging_param"],
                           cache_dir=spec["cache_repr"], use_cache=spec["use_cache"],
@@ -467,6 +478,14 @@ def main(argv=None) -> int:
             + (f"; WARNING: processes {interruption['survivors']} did not stop"
                if interruption["survivors"] else ""))
         return 128 + int(interruption["signal"])
+    # an interrupt from here on (report, summary): the runs are complete, one line, no traceback
+    def _late_stop(signum, frame):
+        print(f"reproduce.py: interrupted by {signal.Signals(signum).name} while writing the "
+              "report (every run is complete: run again to write it)", file=sys.stderr,
+              flush=True)
+        sys.exit(128 + signum)
+    for s in runner.STOP_SIGNALS:
+        signal.signal(s, _late_stop)
     path = report.write_report(out, results)
     st = report.claims_status(out)
     counts = st["status"].value_counts().to_dict()

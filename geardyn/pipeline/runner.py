@@ -478,6 +478,7 @@ def execute(spec: dict, emit) -> dict:
     if info["status"] == "ok":
         _move_outputs(staging, out, run_id)
         files.atomic_write_text(keyfile, spec["key"] + "\n")
+        (out / "notebooks" / f".{run_id}.failed.ipynb").unlink(missing_ok=True)
     else:
         keyfile.unlink(missing_ok=True)
         if nb_tmp.exists():
