@@ -15,9 +15,9 @@ included) are all unchanged (and whose outputs exist) is not even re-executed (`
 is written atomically (temporary file, then rename).
 
 ``--quick``: coarse checks, same HBM results: NS at 7 frequencies (0.86-0.98) instead of
-51 for Figs. 3/4 and no N_max = 6, eta = 1 comparison, Fig. 5 without N_max = 12 and 24,
-the bifurcation NS cross-checks at the nominal ratio only and no NS threshold scan;
-statuses are then indicative only.
+51 for Figs. 3/4 and no N_max = 12 comparison, Fig. 5 without N_max = 12, the
+bifurcation NS cross-checks at the nominal ratio only and no NS threshold scan, the
+rattle maps on 6 x 11 instead of 31 x 101 points; statuses are then indicative only.
 
 Each notebook run executes in a worker process of its own (``geardyn.pipeline.runner``)
 into a staging folder; its outputs replace the previous ones only when it completed. One
@@ -63,9 +63,10 @@ NOTEBOOK_DIR = ROOT / "notebooks"
 
 # --quick, described in these words here (--help), in the module docstring and the README
 QUICK_HELP = ("coarse checks, same HBM results: NS at 7 frequencies (0.86-0.98) instead of "
-              "51 for Figs. 3/4 and no N_max = 6, eta = 1 comparison, Fig. 5 without "
-              "N_max = 12 and 24, the bifurcation NS cross-checks at the nominal ratio only "
-              "and no NS threshold scan; statuses are then indicative only")
+              "51 for Figs. 3/4 and no N_max = 12 comparison, Fig. 5 without N_max = 12, "
+              "the bifurcation NS cross-checks at the nominal ratio only and no NS "
+              "threshold scan, the rattle maps on 6 x 11 instead of 31 x 101 points; "
+              "statuses are then indicative only")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -367,6 +368,8 @@ def write_run_log(out: Path, started: str, args, results: list, interruption, to
                      f"{c.get('computed_seconds', float('nan')):10.1f}  {i['output_rel']}")
         for p in i.get("problems") or []:
             lines.append(f"        {p}")
+        if i.get("execution"):
+            lines.append("        " + ", ".join(f"{k} {v}" for k, v in i["execution"].items()))
         if i["status"] == "failed":
             lines += ["        " + e for e in (i.get("error") or "").splitlines()[:20]]
             lines.append(f"        log: {i.get('log', '')}")

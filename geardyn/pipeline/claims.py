@@ -149,6 +149,7 @@ class ClaimRecorder:
         self.claims = load_claims() if claims is None else claims
         self.results: dict[str, dict] = {}
         self.extra: dict = {}
+        self.execution: dict = {}  # facts of this execution only (untracked companion)
 
     def _row(self, claim_id):
         rows = self.claims[self.claims["id"] == claim_id]
@@ -223,7 +224,8 @@ class ClaimRecorder:
         versions, the interpreter's version, the compute seconds of the cached results),
         so re-running with unchanged results rewrites it byte for byte. What belongs to
         this execution (its time, the interpreter's path, cache hits and misses, cache
-        problems) goes to the companion file (git-ignored; collected into the run log by
+        problems, and whatever the notebook put in ``execution``, e.g. a rattle map's
+        wall time and cached tasks) goes to the companion file (git-ignored; collected into the run log by
         reproduce.py).
         """
         data = {
@@ -237,7 +239,8 @@ class ClaimRecorder:
         }
         run = {"run": self.run, "created": _dt.datetime.now().isoformat(timespec="seconds"),
                "python": sys.executable,
-               "cache": self.cache.summary() if self.cache is not None else None}
+               "cache": self.cache.summary() if self.cache is not None else None,
+               "execution": files.to_jsonable(self.execution)}
         files.atomic_write_json(self.out_dir / "claims" / f".{self.run}.run.json", run)
         return files.atomic_write_json(self.out_dir / "claims" / f"{self.run}.json", data)
 

@@ -474,6 +474,7 @@ def execute(spec: dict, emit) -> dict:
         info["cache"] = {k: v for k, v in (json.loads(companion.read_text()).get("cache")
                                            or {}).items() if k in ("hits", "misses",
                                                                    "computed_seconds")}
+        info["execution"] = json.loads(companion.read_text()).get("execution") or {}
     keyfile = out / "notebooks" / f".{run_id}.key"
     if info["status"] == "ok":
         _move_outputs(staging, out, run_id)
