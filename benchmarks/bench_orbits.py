@@ -31,7 +31,7 @@ import numpy as np
 
 import geardyn
 from geardyn.engine import rk, shooting
-from geardyn.driveline.orbit_response import _rate_frequencies, orbit_response
+from geardyn.driveline.orbits import _rate_frequencies, orbit_response
 from geardyn.engine import orbits as ob
 from geardyn.driveline.response import simulate_sweep
 

@@ -71,7 +71,7 @@ from .engine.continuation import solve_and_continue, continue_parameter, Branch 
 from .driveline.response import hbm_response, hbm_sweep, simulate, simulate_sweep  # noqa: E402
 from .driveline.diagrams import bifurcation, thresholds  # noqa: E402
 from .driveline.maps import rattle_map  # noqa: E402
-from .driveline.orbit_response import orbit_response, orbit_bifurcation  # noqa: E402
+from .driveline.orbits import orbit_response, orbit_bifurcation  # noqa: E402
 
 __version__ = "0.1.0"
 __all__ = ["Parameters", "paper_parameters", "load_tables", "Driveline", "System",

@@ -1,4 +1,4 @@
-"""Shooting continuation of the driveline's orbits (geardyn.driveline.orbit_response).
+"""Shooting continuation of the driveline's orbits (geardyn.driveline.orbits).
 
 Case IV, zeta = 0.013. At w_bar = 0.9 the double-sided period-1 orbit (issue #13:
 delta_4 0.0553 / 0.0345 / -0.0551 mm, Floquet multiplier -1.68) and a period-2 orbit
@@ -14,7 +14,7 @@ import pytest
 
 import geardyn
 from geardyn.engine import rk
-from geardyn.driveline.orbit_response import orbit_bifurcation, orbit_response
+from geardyn.driveline.orbits import orbit_bifurcation, orbit_response
 from geardyn.engine import orbits as ob
 from geardyn.driveline.response import simulate, steady_state
 
