@@ -98,6 +98,9 @@ FIGURE_CAPTIONS = {
     "fig04": "Fig. 4: HBM against NS time histories of delta_4 at omega_bar = 0.93",
     "fig03_harmonics": "Beyond Fig. 3: the same NS sweeps against HBM with N_max = 12, "
                        "eta = 2 (harmonics up to 12 omega; full mode only)",
+    "fig03_orbits": "Beyond Fig. 3: true periodic orbits by shooting continuation (purple; "
+                    "stable by their Floquet multipliers) beside the HBM curve and NS, traced "
+                    "60 points from each end of the range (full mode only)",
     "fig05": "Fig. 5: HBM with N_max = 1, 3, 6 (eta = 1) and N_max = 6, eta = 2 (the same "
              "branch as 6, 1: no sub-harmonics), Case IV, zeta = 0.013 (full mode: also "
              "N_max = 12, eta = 2)",
