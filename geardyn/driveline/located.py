@@ -58,11 +58,35 @@ class _D4:
     def d4(self, pt):
         return 1e3 * (self.E @ (pt.X @ self.vec))
 
+    def _extreme(self, pt, sign):
+        """sign * max_t (sign * delta_4(t)): the sample extremum refined by Newton on the
+        trigonometric polynomial (d/dtau of its harmonics), so that the value is smooth in
+        the point - a sampled maximum is a staircase in w_bar, and the location of a flat
+        resonance peak read off it moved by 1e-4 with the continuation step."""
+        c = 1e3 * (pt.X @ self.vec)
+        samples = self.E @ c
+        i = int(np.argmax(sign * samples))
+        a, b = c[1::2], c[2::2]                      # cos(k tau), sin(k tau), k = 1 ... kmax
+        k = np.arange(1, a.size + 1)
+        tau = 2 * np.pi * i / N_SAMPLES
+        for _ in range(8):
+            ck, sk = np.cos(k * tau), np.sin(k * tau)
+            d1 = np.sum(k * (b * ck - a * sk))
+            d2 = -np.sum(k * k * (a * ck + b * sk))
+            if sign * d2 >= 0:                       # not at a strict extremum: keep the sample
+                return float(samples[i])
+            step = d1 / d2
+            tau -= step
+            if abs(step) < 1e-13:
+                break
+        v = c[0] + np.sum(a * np.cos(k * tau) + b * np.sin(k * tau))
+        return float(v) if sign * v >= sign * samples[i] else float(samples[i])
+
     def d4_max(self, pt):
-        return float(self.d4(pt).max())
+        return self._extreme(pt, 1.0)
 
     def d4_min(self, pt):
-        return float(self.d4(pt).min())
+        return self._extreme(pt, -1.0)
 
     def stable(self, pt):
         key = id(pt)

@@ -109,3 +109,19 @@ def test_bad_input():
         LC.sweep_jumps(df)
     with pytest.raises(ValueError, match="column"):
         LC.stable_extreme(df, "d4_mean")
+
+
+def test_flat_resonance_peak_located_independent_of_the_step():
+    """Fig. 8's k_C4 = 1279.2 response has a flat stable peak (w_bar ~ 0.834): with the
+    sampled maximum of delta_4 (a staircase in w_bar) its location moved by 1.1e-4 between
+    ds_max 0.5 and 0.25; with the time maximum refined on the trigonometric polynomial it
+    agrees to 1e-7, and the refined maximum is never below the samples'."""
+    p = geardyn.paper_parameters(case="IV", zeta=0.013, k_C4=1279.2)
+    loc = {}
+    for ds_max in (0.5, 0.25):
+        df = geardyn.hbm_response(p, 0.80, 0.88, nmax=6, eta=2, ds_max=ds_max)
+        loc[ds_max] = LC.stable_extreme(df, "d4_max")
+        assert loc[ds_max][1] >= df.loc[df.stable, "d4_max"].max() - 1e-12
+    assert 0.82 < loc[0.5][0] < 0.85
+    assert loc[0.5][0] == pytest.approx(loc[0.25][0], abs=1e-7)
+    assert loc[0.5][1] == pytest.approx(loc[0.25][1], abs=1e-10)
