@@ -15,8 +15,8 @@ included) are all unchanged (and whose outputs exist) is not even re-executed (`
 is written atomically (temporary file, then rename).
 
 ``--quick``: coarse checks, same HBM results: NS at 7 frequencies (0.86-0.98) instead of
-51 for Figs. 3/4 and no N_max = 12 comparison, Fig. 5 without N_max = 12, the
-bifurcation NS cross-checks at the nominal ratio only and no NS threshold scan, the
+51 for Figs. 3/4, no N_max = 12 comparison and no true-orbit traces, Fig. 5 without
+N_max = 12, the bifurcation NS cross-checks at the nominal ratio only and no NS threshold scan, the
 rattle maps on 6 x 11 instead of 31 x 101 points; statuses are then indicative only.
 
 Each notebook run executes in a worker process of its own (``geardyn.pipeline.runner``)
@@ -63,7 +63,8 @@ NOTEBOOK_DIR = ROOT / "notebooks"
 
 # --quick, described in these words here (--help), in the module docstring and the README
 QUICK_HELP = ("coarse checks, same HBM results: NS at 7 frequencies (0.86-0.98) instead of "
-              "51 for Figs. 3/4 and no N_max = 12 comparison, Fig. 5 without N_max = 12, "
+              "51 for Figs. 3/4, no N_max = 12 comparison and no true-orbit traces, Fig. 5 "
+              "without N_max = 12, "
               "the bifurcation NS cross-checks at the nominal ratio only and no NS "
               "threshold scan, the rattle maps on 6 x 11 instead of 31 x 101 points; "
               "statuses are then indicative only")
