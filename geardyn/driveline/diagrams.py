@@ -314,6 +314,64 @@ def _impact_intervals(df, limit_mm, stable_only=False):
     return out
 
 
+def _locate_impact_end(df, r_lin, limit_mm):
+    """The no-impact threshold located on the continuous curve: (ratio, how).
+
+    ``r_lin`` is where d4_min, interpolated linearly between two rows of a curve, crosses
+    ``limit_mm``; on the curve itself the crossing is the root of
+    g(r) = min_t delta_4(t; X(r)) - limit, X(r) the HBM solution at ratio r (Newton at the
+    fixed w_bar from the harmonics interpolated between the two rows, in the System of r),
+    its minimum refined on the trigonometric polynomial
+    (:func:`geardyn.driveline.located.refined_extreme`), found by Brent's method between
+    the two rows. Read off the polyline the threshold moved by up to 1e-4 with the
+    continuation step. Falls back to ``r_lin`` (how = "interpolated") where the two rows
+    do not bracket a root of g or Newton fails (e.g. next to a fold in the ratio)."""
+    import scipy.optimize
+
+    from .located import refined_extreme
+    a = df.attrs
+    need = ("harmonics", "params", "parameter", "wbar", "nmax", "eta")
+    if any(a.get(k) is None for k in need):
+        return r_lin, "interpolated"
+    pos = {label: i for i, label in enumerate(df.index)}
+    seg = None
+    for _, rows, x, m, _st in polylines(df, "ratio", "d4_min"):
+        for i in range(len(x) - 1):
+            m0, m1 = m[i] - limit_mm, m[i + 1] - limit_mm
+            if m0 * m1 < 0:
+                u = m0 / (m0 - m1)
+                if abs(x[i] + u * (x[i + 1] - x[i]) - r_lin) < 1e-12:
+                    seg = (pos[rows[i]], pos[rows[i + 1]], x[i], x[i + 1])
+    if seg is None or seg[2] == seg[3]:
+        return r_lin, "interpolated"
+    j, k, xj, xk = seg
+    H = np.asarray(a["harmonics"], float)
+    system_of = system_of_ratio(a["params"], a["parameter"])
+    bs = bases(a["nmax"], a["eta"], a.get("nt"))
+
+    def g(r):
+        t = (r - xj) / (xk - xj)
+        sys = system_of(r)
+        _, basis, Xb, res = solve_layout(sys, (1 - t) * H[j] + t * H[k], a["wbar"], bs)
+        if not res.converged:
+            raise _NotLocated
+        E = basis.synthesis(2 * np.pi * np.arange(1024) / 1024)
+        return refined_extreme(1e3 * (Xb @ sys.output("d4")), E, -1.0) - limit_mm
+
+    try:
+        gj, gk = g(xj), g(xk)
+        if not gj * gk < 0:
+            return r_lin, "interpolated"
+        root = scipy.optimize.brentq(g, min(xj, xk), max(xj, xk), xtol=1e-12, rtol=1e-12)
+    except (_NotLocated, ValueError, np.linalg.LinAlgError):
+        return r_lin, "interpolated"
+    return float(root), "located"
+
+
+class _NotLocated(Exception):
+    pass
+
+
 def _threshold_from_probes(grid, ok, side):
     """Vertex beyond which every probe is ok: (value or None, status)."""
     if side == "below":
@@ -335,8 +393,10 @@ def thresholds(df: pd.DataFrame, side: str, parameter: str | None = None) -> dic
 
     * **no impact**: the ratio r_i beyond which no solution impacts, i.e. the supremum
       (infimum for "below") of the ratios where some curve, linearly interpolated between
-      its points, has d4_min < b/2 - REGIME_TOL (regime "single" or "double"). Exact on
-      the polyline (the boundary is interpolated on the segment where d4_min crosses).
+      its points, has d4_min < b/2 - REGIME_TOL (regime "single" or "double"); the
+      boundary is then located on the continuous curve between the two rows where d4_min
+      crosses (:func:`_locate_impact_end`; ``located`` says "located", or "interpolated"
+      where it fell back to the polyline).
     * **single solution**: the ratio r_s beyond which n(r) = 1, n(r) the number of curve
       segments crossing r (module docstring) at the midpoints between consecutive distinct
       vertex ratios; n changes only at vertices, so r_s is the vertex where n becomes 1 for
@@ -382,14 +442,17 @@ def thresholds(df: pd.DataFrame, side: str, parameter: str | None = None) -> dic
 
     def no_impact(stable_only):
         iv = _impact_intervals(df, limit, stable_only)
+        located = None
         if not iv:
             r, status = (lo if side == "above" else hi), "whole range"
         else:
             r = max(v[1] for v in iv) if side == "above" else min(v[0] for v in iv)
             end = hi if side == "above" else lo
             status = "never" if abs(r - end) < 1e-12 else "threshold"
+            if status == "threshold":
+                r, located = _locate_impact_end(df, r, limit)
         return dict(ratio=float(r) if status != "never" else None, status=status,
-                    measured=float(r) if status == "threshold" else status)
+                    measured=float(r) if status == "threshold" else status, located=located)
 
     res = {"parameter": parameter, "side": side, "ratio_range": (float(lo), float(hi))}
     for key, fn in (("no_impact", no_impact), ("single_solution", single)):

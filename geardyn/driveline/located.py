@@ -46,6 +46,31 @@ def _branches(df):
     return [(0, df.attrs["branch"], 0)]
 
 
+def refined_extreme(c, E, sign=1.0) -> float:
+    """sign * max_t (sign * y(t)) of the trigonometric polynomial with coefficients ``c``
+    ([a_0, a_1, b_1, ..., a_K, b_K] of cos / sin (k tau)) sampled by ``E`` (its synthesis
+    matrix): the sample extremum refined by Newton on the polynomial, so that the value is
+    smooth in the solution - a sampled maximum is a staircase in w_bar or in a parameter,
+    and the location of a flat resonance peak read off it moved by 1e-4 with the step."""
+    samples = E @ c
+    i = int(np.argmax(sign * samples))
+    a, b = c[1::2], c[2::2]
+    k = np.arange(1, a.size + 1)
+    tau = 2 * np.pi * i / E.shape[0]
+    for _ in range(8):
+        ck, sk = np.cos(k * tau), np.sin(k * tau)
+        d1 = np.sum(k * (b * ck - a * sk))
+        d2 = -np.sum(k * k * (a * ck + b * sk))
+        if sign * d2 >= 0:                       # not at a strict extremum: keep the sample
+            return float(samples[i])
+        step = d1 / d2
+        tau -= step
+        if abs(step) < 1e-13:
+            break
+    v = c[0] + np.sum(a * np.cos(k * tau) + b * np.sin(k * tau))
+    return float(v) if sign * v >= sign * samples[i] else float(samples[i])
+
+
 class _D4:
     """delta_4 (mm) statistics and stability of located points of one branch."""
 
@@ -59,28 +84,7 @@ class _D4:
         return 1e3 * (self.E @ (pt.X @ self.vec))
 
     def _extreme(self, pt, sign):
-        """sign * max_t (sign * delta_4(t)): the sample extremum refined by Newton on the
-        trigonometric polynomial (d/dtau of its harmonics), so that the value is smooth in
-        the point - a sampled maximum is a staircase in w_bar, and the location of a flat
-        resonance peak read off it moved by 1e-4 with the continuation step."""
-        c = 1e3 * (pt.X @ self.vec)
-        samples = self.E @ c
-        i = int(np.argmax(sign * samples))
-        a, b = c[1::2], c[2::2]                      # cos(k tau), sin(k tau), k = 1 ... kmax
-        k = np.arange(1, a.size + 1)
-        tau = 2 * np.pi * i / N_SAMPLES
-        for _ in range(8):
-            ck, sk = np.cos(k * tau), np.sin(k * tau)
-            d1 = np.sum(k * (b * ck - a * sk))
-            d2 = -np.sum(k * k * (a * ck + b * sk))
-            if sign * d2 >= 0:                       # not at a strict extremum: keep the sample
-                return float(samples[i])
-            step = d1 / d2
-            tau -= step
-            if abs(step) < 1e-13:
-                break
-        v = c[0] + np.sum(a * np.cos(k * tau) + b * np.sin(k * tau))
-        return float(v) if sign * v >= sign * samples[i] else float(samples[i])
+        return refined_extreme(1e3 * (pt.X @ self.vec), self.E, sign)
 
     def d4_max(self, pt):
         return self._extreme(pt, 1.0)

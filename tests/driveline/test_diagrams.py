@@ -206,3 +206,20 @@ def test_thresholds_on_a_folded_branch():
     assert B.thresholds(df, "below")["no_impact"]["measured"] == "never"
     single = _s_curve(fold=False)
     assert B.thresholds(single, "above")["single_solution"]["measured"] == "whole range"
+
+
+def test_no_impact_threshold_located_independent_of_the_step():
+    """The no-impact threshold of Fig. 15 (I_ou, below) is located on the continuous curve
+    (Brent on the refined min of delta_4 at fixed ratio), not interpolated on the polyline:
+    halving the continuation's maximum step leaves it unchanged to 1e-9 (interpolated it
+    moved by 2e-5 in the full diagram), and at the located ratio the solution's minimum
+    lies on the impact limit."""
+    p = geardyn.paper_parameters(case="IV", zeta=0.013)
+    got = {}
+    for ds_max in (0.5, 0.25):
+        df = geardyn.bifurcation(p, "I_ou", 0.6, 1.0, wbar=0.9, nmax=6, eta=2, ds_max=ds_max)
+        th = B.thresholds(df, "below")["no_impact"]
+        assert th["status"] == "threshold" and th["located"] == "located"
+        got[ds_max] = th["ratio"]
+    assert 0.7 < got[0.5] < 0.8
+    assert got[0.5] == pytest.approx(got[0.25], abs=1e-9)
