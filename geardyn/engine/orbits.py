@@ -776,6 +776,16 @@ class _Tracer:
         J = Jn.copy()
         r = _rms(F)
         it = 0
+
+        def refresh():
+            """A fresh Jacobian at the current z (F, J, r updated); the reason on failure."""
+            nonlocal F, J, fresh, r
+            Fz, Jz, mv = self.evaluate(z, "newton")
+            if Fz is None:
+                return f"map evaluation failed: {mv}"
+            F, J, fresh, r = Fz, Jz.copy(), True, _rms(Fz)
+            return None
+
         while True:
             if r < self.res_tol:
                 return z, it, "converged"
@@ -794,10 +804,9 @@ class _Tracer:
                 ok = False
             if not ok:
                 if not fresh:
-                    F, J, mv = self.evaluate(z, "newton")
-                    if F is None:
-                        return None, it, f"map evaluation failed: {mv}"
-                    J, fresh, r = J.copy(), True, _rms(F)
+                    why = refresh()
+                    if why:
+                        return None, it, why
                     continue
                 return None, it, "singular Newton matrix"
             if lam_fixed is not None:
@@ -814,10 +823,9 @@ class _Tracer:
                 alpha *= 0.5
             else:
                 if not fresh:
-                    F, J, mv = self.evaluate(z, "newton")
-                    if F is None:
-                        return None, it, f"map evaluation failed: {mv}"
-                    J, fresh, r = J.copy(), True, _rms(F)
+                    why = refresh()
+                    if why:
+                        return None, it, why
                     continue
                 if r < o.noise_floor * self.res_tol:
                     # no further decrease with a fresh Jacobian: the map's noise floor,
@@ -836,10 +844,10 @@ class _Tracer:
             F = Fn
             if not cheap and rn >= self.res_tol and rn > 0.3 * r:
                 # slow contraction: a fresh Jacobian at the new iterate
-                F, Jf, mv = self.evaluate(z, "newton")
-                if F is None:
-                    return None, it, f"map evaluation failed: {mv}"
-                J, fresh, rn = Jf.copy(), True, _rms(F)
+                why = refresh()
+                if why:
+                    return None, it, why
+                rn = r
             r = rn
             if _rms(dz) < o.step_tol and r < 100.0 * self.res_tol:
                 return z, it, "converged (step below step_tol)"

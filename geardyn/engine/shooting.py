@@ -328,6 +328,17 @@ alone reaches 0.1 - 0.3 on the drive flank: such points are labelled "not an orb
 correctly - they are not the orbit to within 3 % of the state scale."""
 
 
+def _system_of(branch, i, system):
+    """The System of point i: ``system`` if given, else the branch's own - which holds only
+    on a branch in w_bar (a branch in a model parameter keeps the System at its start)."""
+    if system is not None:
+        return system
+    if branch.param_name != "wbar":
+        raise ValueError(f"system: this branch runs in {branch.param_name!r}; pass the "
+                         f"System at {branch.param_name} = {branch.lam[i]!r}")
+    return branch.system
+
+
 def return_residual(branch, i, tol=1e-8, system=None) -> float:
     """Shooting check of point i of an HBM branch (:class:`~geardyn.engine.continuation.Branch`):
     RMS of (y(T_b) - y(0)) / rk.state_scale, y integrated over one base period T_b by
@@ -340,11 +351,7 @@ def return_residual(branch, i, tol=1e-8, system=None) -> float:
     Hill's stability is a statement about the truncated system only, so this is the check
     to make before reading an HBM point as a motion. Non-finite when the integration fails.
     """
-    if system is None:
-        if branch.param_name != "wbar":
-            raise ValueError(f"system: this branch runs in {branch.param_name!r}; pass the "
-                             f"System at {branch.param_name} = {branch.lam[i]!r}")
-        system = branch.system
+    system = _system_of(branch, i, system)
     w = branch.w[i]
     y0 = branch.state(i)
     r = rk.integrate(system, w, 0.0, branch.period(i), y0, tol=tol)
@@ -359,11 +366,7 @@ def nearest_orbit(branch, i, output, tol=1e-8, max_iter=10, system=None):
     an output's statistics: ``(orbit, distance)`` with distance = max over (max, mean,
     min) of |orbit - HBM| (system units, e.g. metres for delta_4); (orbit, NaN) when the
     shooting does not converge."""
-    if system is None:
-        if branch.param_name != "wbar":
-            raise ValueError(f"system: this branch runs in {branch.param_name!r}; pass the "
-                             f"System at {branch.param_name} = {branch.lam[i]!r}")
-        system = branch.system
+    system = _system_of(branch, i, system)
     w = branch.w[i]
     m = int(branch.basis.eta)
     it = rk.Integrator(system, tol=tol, tangent_factor=TANGENT_FACTOR)
