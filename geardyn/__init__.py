@@ -40,6 +40,7 @@ def _purge_stale_kernel_caches():
     """
     import hashlib
     from pathlib import Path
+    from ._atomic import atomic_path
     engine = Path(__file__).resolve().parent / "engine"
     h = hashlib.sha256()
     for name in KERNEL_MODULES:
@@ -54,10 +55,8 @@ def _purge_stale_kernel_caches():
     try:
         for f in list(cache.glob("*.nbi")) + list(cache.glob("*.nbc")):
             f.unlink(missing_ok=True)
-        cache.mkdir(exist_ok=True)
-        tmp = cache / f".geardyn-kernels.{_os.getpid()}.tmp"
-        tmp.write_text(h.hexdigest())
-        _os.replace(tmp, stamp)
+        with atomic_path(stamp) as tmp:
+            tmp.write_text(h.hexdigest())
     except OSError:
         pass      # a read-only install: numba then caches elsewhere or not at all
 

@@ -53,13 +53,12 @@ the map at every w_bar.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_path
 from ..engine import curves, hbm
 from ..engine.continuation import Branch, solve_and_continue
 from ..engine.newton import solve_fixed
@@ -559,27 +558,14 @@ def _jsonable(obj):
 
 # ------------------------------------------------------------------------- NetCDF
 NETCDF_ENGINE = "netcdf4"
-_UMASK = os.umask(0)   # read once (setting it back at once): the mode new files get
-os.umask(_UMASK)
-
-
 def save_map(ds, path) -> Path:
     """Write the map as NetCDF-4 (netCDF4 engine: variable-length strings for the regimes,
-    motions and reasons, compressed variables), atomically: a temporary file in the same
-    folder renamed over ``path``."""
+    motions and reasons, compressed variables), atomically (:mod:`geardyn._atomic`)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        enc = {k: {"zlib": True, "complevel": 4} for k, v in ds.data_vars.items()
-               if v.dtype.kind == "f"}
+    enc = {k: {"zlib": True, "complevel": 4} for k, v in ds.data_vars.items()
+           if v.dtype.kind == "f"}
+    with atomic_path(path) as tmp:
         ds.to_netcdf(tmp, engine=NETCDF_ENGINE, format="NETCDF4", encoding=enc)
-        os.chmod(tmp, 0o666 & ~_UMASK)   # mkstemp's 0600 would survive the rename
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
 
 

@@ -1,10 +1,11 @@
 """Atomic file output and a result cache keyed by inputs and code version.
 
-Atomic writes: every output goes to a temporary file in the destination's own folder
-(same file system), is flushed and fsync'ed, then renamed over the destination with
-``os.replace`` (atomic on POSIX and Windows). An exception or interrupt before the
-rename deletes the temporary file, so a destination is either its old complete version
-or its new complete version, never half-written.
+Atomic writes (:func:`geardyn._atomic.atomic_path`, shared with the driveline's map
+files): every output goes to a temporary file in the destination's own folder (same file
+system), is fsync'ed, then renamed over the destination with ``os.replace`` (atomic on
+POSIX and Windows). An exception or interrupt before the rename deletes the temporary
+file, so a destination is either its old complete version or its new complete version,
+never half-written.
 
 Result cache: ``key = sha256(json({name, inputs, code_version}))`` with
 
@@ -34,21 +35,18 @@ import hashlib
 import io as _io
 import json
 import math
-import os
 import pickle
-import tempfile
 import time
 import warnings
 from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_path
+
 PACKAGE_DIR = Path(__file__).resolve().parent.parent       # geardyn/
 COMPUTATION_LAYERS = ("engine", "driveline")                # what cached computations run
 PIPELINE_LAYERS = ("pipeline",)
-
-_UMASK = os.umask(0)
-os.umask(_UMASK)
 
 
 # ----------------------------------------------------------------------------- atomic writes
@@ -62,24 +60,9 @@ def atomic_open(path, mode: str = "w", encoding: str = "utf-8"):
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"mode: must be 'w' or 'wb', got {mode!r}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.chmod(tmp, 0o666 & ~_UMASK)
-        if "b" in mode:
-            fh = os.fdopen(fd, "wb")
-        else:
-            fh = os.fdopen(fd, "w", encoding=encoding, newline="")
-        with fh:
+    with atomic_path(path) as tmp:
+        with open(tmp, mode, **({} if "b" in mode else {"encoding": encoding, "newline": ""})) as fh:
             yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:

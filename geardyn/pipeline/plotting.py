@@ -5,9 +5,10 @@ Layout of Figs. 3 and 5-15: three stacked panels (a) delta_4(t)(max), (b) delta_
 (docs/model.md, section 11) or a parameter ratio, with the marginal lines of the backlash at
 +-b/2 (+-0.05 mm; the paper draws them red, here in a colour no data series uses,
 :data:`BACKLASH_COLOR`). Frequency responses are drawn along the continuation branch
-(which folds back): stable parts with the caption's line key, unstable parts (Hill) thin,
+(which folds back): stable parts with the caption's line key, unstable parts thin,
 dashed *and* faded in the same colour (so that stability is not told by line style alone
-where the series differ by style), and HBM points that are not orbits of the equations
+where the series differ by style; the legend names the method of the verdict, Hill for HBM
+solutions, Floquet for orbits found by shooting), and HBM points that are not orbits of the equations
 (column ``orbit`` False: the one-period shooting check fails, docs/model.md section 19)
 with grey crosses over them. A series that coincides with another is said to in the
 legend and drawn with sparse open markers, so both show. Bifurcation diagrams use "●" for
@@ -127,7 +128,7 @@ class PaperFigure:
                                            constrained_layout=True)
         self._series: list[pd.DataFrame] = []
         self._handles: list = []
-        self._unstable_drawn = False
+        self._unstable_by = set()       # the methods of the drawn "unstable" verdicts
         self._not_orbit_drawn = False
         self._motions_drawn = set()
         self._n_lines = 0
@@ -156,15 +157,19 @@ class PaperFigure:
         self._series.append(d.reset_index(drop=True))
 
     def line(self, df: pd.DataFrame, label: str, x: str = "wbar", ls: str = "-",
-             color: str | None = None, stable: str = "stable", coincides: str | None = None):
+             color: str | None = None, stable: str = "stable", coincides: str | None = None,
+             stability: str = "Hill"):
         """A response curve in the row order of ``df`` (branch order: folds allowed).
 
         Stable parts get line key ``ls``; unstable parts (``df[stable] == False``) are thin,
-        dashed and faded in the same colour. Without a ``stable`` column everything is
-        solid. Rows with ``orbit == False`` get grey crosses ("not an orbit"). With
+        dashed and faded in the same colour; ``stability`` names the method of the verdicts
+        in the legend ("Hill": HBM exponents, "Floquet": multipliers of orbits by shooting).
+        Without a ``stable`` column everything is solid. Rows with ``orbit == False`` get grey crosses ("not an orbit"). With
         ``coincides`` (the label of a series drawn before) the legend says so and the
         curve is drawn with sparse open markers on top.
         """
+        if stability not in ("Hill", "Floquet"):
+            raise ValueError(f"stability: must be 'Hill' or 'Floquet', got {stability!r}")
         if color is None:
             color = COLORS[self._n_lines % len(COLORS)]
         self._n_lines += 1
@@ -186,7 +191,7 @@ class PaperFigure:
                 else:
                     ax.plot(xs[sl], y[sl], ls=(0, (3, 2)), color=color, lw=UNSTABLE_LW,
                             alpha=UNSTABLE_ALPHA, zorder=2)
-                    self._unstable_drawn = True
+                    self._unstable_by.add(stability)
         if "orbit" in df.columns:
             bad = (df["orbit"] == False).to_numpy(bool)        # noqa: E712 (None: unchecked)
             if bad.any():
@@ -273,9 +278,10 @@ class PaperFigure:
     def finish(self):
         self._limits()
         handles = list(self._handles)
-        if self._unstable_drawn:
+        if self._unstable_by:
+            by = " or ".join(m for m in ("Hill", "Floquet") if m in self._unstable_by)
             handles.append(Line2D([], [], ls=(0, (3, 2)), color="gray", lw=UNSTABLE_LW,
-                                  alpha=UNSTABLE_ALPHA, label="unstable (Hill), thin dashed"))
+                                  alpha=UNSTABLE_ALPHA, label=f"unstable ({by}), thin dashed"))
         if self._not_orbit_drawn:
             handles.append(Line2D([], [], ls="none", marker="x", ms=3.0, mew=0.6,
                                   color=NOT_ORBIT_COLOR,

@@ -52,3 +52,23 @@ def test_stacked_numbers_traces_and_drops_their_attrs():
     out = plotting.stacked([a, b])
     assert out["piece"].tolist() == [0, 0, 1] and out["d4_max"].tolist() == [1.0, 2.0, 3.0]
     assert out.attrs == {} and a.attrs["stop_reasons"] == ["a"] and "piece" not in a.columns
+
+
+def test_legend_names_the_method_of_each_unstable_verdict():
+    """Unstable parts of HBM curves are Hill's verdict, those of shooting orbits Floquet's;
+    the one legend key for the thin dashed lines says which methods it stands for."""
+    df = pd.DataFrame({"wbar": [0.9, 0.92, 0.93], "d4_max": [0.1, 0.2, 0.3], "d4_mean": 0.05,
+                       "d4_min": [0.0, -0.05, -0.05], "stable": [True, False, True]})
+
+    def key(*stabilities):
+        fig = plotting.PaperFigure("figZ")
+        for s in stabilities:
+            fig.line(df, f"curve {s}", stability=s)
+        labels = [t.get_text() for t in fig.finish().legends[0].get_texts()]
+        return [t for t in labels if t.startswith("unstable")]
+
+    assert key("Hill") == ["unstable (Hill), thin dashed"]
+    assert key("Floquet") == ["unstable (Floquet), thin dashed"]
+    assert key("Floquet", "Hill") == ["unstable (Hill or Floquet), thin dashed"]
+    with pytest.raises(ValueError, match="stability"):
+        plotting.PaperFigure("figZ").line(df, "x", stability="monodromy")
