@@ -17,7 +17,8 @@ is written atomically (temporary file, then rename).
 ``--quick``: coarse checks, same HBM results: NS at 7 frequencies (0.86-0.98) instead of
 51 for Figs. 3/4, no N_max = 12 comparison and no true-orbit traces, Fig. 5 without
 N_max = 12, the bifurcation NS cross-checks at the nominal ratio only and no NS threshold scan, the
-rattle maps on 6 x 11 instead of 31 x 101 points; statuses are then indicative only.
+HBM rattle maps on 6 x 11 instead of 31 x 101 points and the NS one on 3 x 4 instead of 11 x 26;
+statuses are then indicative only.
 
 Each notebook run executes in a worker process of its own (``geardyn.pipeline.runner``)
 into a staging folder; its outputs replace the previous ones only when it completed. One
@@ -66,7 +67,8 @@ QUICK_HELP = ("coarse checks, same HBM results: NS at 7 frequencies (0.86-0.98) 
               "51 for Figs. 3/4, no N_max = 12 comparison and no true-orbit traces, Fig. 5 "
               "without N_max = 12, "
               "the bifurcation NS cross-checks at the nominal ratio only and no NS "
-              "threshold scan, the rattle maps on 6 x 11 instead of 31 x 101 points; "
+              "threshold scan, the HBM rattle maps on 6 x 11 instead of 31 x 101 points and "
+              "the NS one on 3 x 4 instead of 11 x 26; "
               "statuses are then indicative only")
 
 
@@ -138,6 +140,13 @@ RUNS = (
     Run("fig_map_k_C4", RATTLE_MAPS, dict(figure="fig_map_k_C4", parameter="k_C4",
                                           ratio_start=0.6, ratio_end=1.2),
         ("fig_map_k_c4",), 3.0, ("fig_map_k_C4.nc", "fig_map_k_C4_thresholds.csv")),
+    # the same T_Du map by NS on a coarser grid: the physical rattle power, also where the
+    # HBM solutions are not orbits (docs/model.md, section 19)
+    Run("fig_map_T_Du_ns", RATTLE_MAPS, dict(figure="fig_map_T_Du_ns", parameter="T_Du",
+                                             ratio_start=0.5, ratio_end=2.0, method="ns",
+                                             n_ratios=11, n_wbar=26, quick_n_ratios=3,
+                                             quick_n_wbar=4),
+        ("fig_map_t_du_ns",), 4.0, ("fig_map_T_Du_ns.nc", "fig_map_T_Du_ns_thresholds.csv")),
 )
 
 

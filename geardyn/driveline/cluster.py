@@ -98,9 +98,12 @@ def connect(client=None, n_workers=None, n_tasks=None):
         n = min(n, max(1, int(n_tasks)))
     if n < 1:
         raise ValueError(f"n_workers: must be at least 1, got {n_workers!r}")
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", silence_logs=logging.ERROR,
-                           env=worker_env())
+    try:
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR,
+                               env=worker_env())
+    except Exception as exc:
+        raise RuntimeError(_start_failed(n, exc)) from exc
     c = None
     try:
         c = Client(cluster)
@@ -109,6 +112,20 @@ def connect(client=None, n_workers=None, n_tasks=None):
         if c is not None:
             c.close()
         cluster.close()
+
+
+def _start_failed(n, exc) -> str:
+    """Why a LocalCluster did not start, and what to do (a failed start of its worker
+    processes says only "Nanny failed to start")."""
+    import sys
+    why = (f"the local dask cluster of {n} worker process(es) did not start "
+           f"({type(exc).__name__}: {exc}).")
+    main = sys.modules.get("__main__")
+    if getattr(main, "__file__", None) and not hasattr(sys, "ps1"):
+        why += (" Its workers are new processes that import the main script again: in a "
+                "script, call geardyn.rattle_map (or whatever starts the cluster) under "
+                "`if __name__ == \"__main__\":`.")
+    return why + " Or pass `client=` a running distributed.Client or a scheduler address."
 
 
 def run_tasks(fn, tasks, name=None, client=None, n_workers=None, cache=None, progress=True,

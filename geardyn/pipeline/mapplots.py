@@ -105,8 +105,8 @@ def map_figure(ds, paper=None, thresholds=None, title=None, figsize=(11.5, 5.0))
                       shading="flat")
         pm = ax.pcolormesh(xe, ye, np.ma.masked_where(~(power > 0), power), norm=norm,
                            cmap="magma_r", shading="flat")
-        fig.colorbar(pm, ax=ax, label="rattle power (W), max over the stable solutions",
-                     shrink=0.9)
+        over = "the up- and down-sweep" if "sweep" in ds.dims else "the stable solutions"
+        fig.colorbar(pm, ax=ax, label=f"rattle power (W), max over {over}", shrink=0.9)
     else:
         ax.pcolormesh(xe, ye, np.ma.masked_invalid(np.where(np.isfinite(power), 1.0, np.nan)),
                       cmap=ListedColormap([NO_IMPACT_COLOR]), shading="flat")

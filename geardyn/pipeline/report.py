@@ -129,6 +129,12 @@ FIGURE_CAPTIONS = {
     "fig_map_k_C4": "Beyond the paper: rattle map of k_C4/k_C4n (0.6-1.2) against omega_bar "
                     "(0.80-1.05), HBM N_max = 6, eta = 2, Case IV, zeta = 0.013: (a) impact "
                     "regime, (b) rattle power (W); the paper's thresholds in cyan",
+    "fig_map_T_Du_ns": "Beyond the paper: the rattle map of T_Du/T_Dun (0.5-2) against "
+                       "omega_bar (0.80-1.05) by NS (an up- and a down-sweep at 11 ratios x 26 "
+                       "frequencies), Case IV, zeta = 0.013: (a) impact regime of the motions "
+                       "(chaotic in purple; hatched where the sweeps differ), (b) rattle power (W) "
+                       "of the motions themselves, also where the HBM map's solutions are not "
+                       "orbits",
 }
 
 PAPER_HBM_SECONDS = 89.0

@@ -83,6 +83,23 @@ def test_default_cluster_one_thread_per_worker_and_no_stray_processes():
     assert _workers_left() == []
 
 
+def test_cluster_started_from_a_script_without_the_main_guard_says_why(tmp_path):
+    """The LocalCluster's workers import the main script again; unguarded, they fail and
+    distributed says only "Nanny failed to start". The error names the guard."""
+    import subprocess
+    import sys
+    script = tmp_path / "unguarded.py"
+    script.write_text("from geardyn.driveline import cluster\n"
+                      "with cluster.connect(n_workers=1):\n    pass\n")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=120, cwd=tmp_path)
+    assert out.returncode != 0
+    last = out.stderr.strip().splitlines()[-1]
+    assert last.startswith("RuntimeError: the local dask cluster of 1 worker process(es) "
+                           "did not start"), last
+    assert 'if __name__ == "__main__":' in last and "client=" in last
+
+
 @pytest.fixture(scope="module")
 def small_map(tmp_path_factory):
     root = tmp_path_factory.mktemp("map")
