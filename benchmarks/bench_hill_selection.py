@@ -19,7 +19,11 @@ and centroids (``floquet_exponents(..., return_all=True)``) at every point:
     point was not selected (the selection moved to another eigenpair); how many of them
     involve the leading pair (the largest Re lambda: the one that decides stability);
   * jumps: steps at which some selected exponent has no selected exponent of the previous
-    point within 10 % of max(|lambda|, W) (the selected set is not continuous there).
+    point within 10 % of max(|lambda|, W) (the selected set is not continuous there);
+  * verdict changes (stable <-> unstable between two points) and how many of them fall on a
+    switch of the leading pair: there the verdict changes because the rule picked another
+    eigenpair, with max Re lambda / W jumping (printed before -> after), not because an
+    exponent crossed the imaginary axis.
 
 From the measured Hill time per point (serial, median) and the continuation alone, it
 prints the floor of any tracked method that must solve the switch points in full (it
@@ -42,7 +46,8 @@ TARGET = {6: 0.3, 12: 5.0}
 
 
 def selection_along(br):
-    """Per point: (lam, |kappa|, selected mask, partner mask, Hill seconds)."""
+    """Per point: (lam, |kappa|, selected mask, partner mask, W, Hill seconds, selected
+    exponents)."""
     sys_, basis = br.system, br.basis
     Fhat = basis.forcing(sys_)
     out = []
@@ -59,13 +64,14 @@ def selection_along(br):
         partner = np.array([(not chosen[j]) and negative_real[j]
                             and np.min(np.abs(lam[j] - np.conj(sel))) <= 1e-9 * (abs(lam[j]) + Wb)
                             for j in range(lam.size)])
-        out.append((lam, kappa, chosen, partner, Wb, dt))
+        out.append((lam, kappa, chosen, partner, Wb, dt, sel))
     return out
 
 
 def statistics_of(rows):
     margin, drift, switch, jump, lead = [], [], 0, 0, 0
-    for i, (lam, kappa, chosen, partner, Wb, _) in enumerate(rows):
+    verdicts, by_switch, examples = 0, 0, []
+    for i, (lam, kappa, chosen, partner, Wb, _, sel) in enumerate(rows):
         rest = ~chosen & ~partner
         margin.append(kappa[rest].min() - kappa[chosen].max())
         if i == 0:
@@ -81,6 +87,12 @@ def statistics_of(rows):
             sw |= not pchosen[k]
             ld |= (not pchosen[k]) and lam[j].real >= top
             jp |= np.min(np.abs(psel - lam[j])) > 0.1 * max(abs(lam[j]), Wb)
+        psel_ex, pW = rows[i - 1][6], rows[i - 1][4]
+        if hill.is_stable(sel, Wb, 1) != hill.is_stable(psel_ex, pW, 1):
+            verdicts += 1
+            if ld:
+                by_switch += 1
+                examples.append((i, float(np.max(psel_ex.real) / pW), float(np.max(sel.real) / Wb)))
         drift.append(d)
         switch += sw
         jump += jp
@@ -92,6 +104,8 @@ def statistics_of(rows):
                 drift_median=float(np.median(drift)), drift_p90=float(np.percentile(drift, 90)),
                 margin_below_drift=int(np.sum(margin[1:] < drift)),
                 switches=int(switch), switches_leading=int(lead), jumps=int(jump),
+                verdict_changes=verdicts, verdict_changes_at_leading_switch=by_switch,
+                verdict_examples=examples[:5],
                 hill_ms_per_point=1e3 * statistics.median(r[5] for r in rows))
 
 
@@ -127,6 +141,10 @@ def main(argv=None):
               f"{st['hill_ms_per_point']:.2f} ms per point, continuation alone {t_cont:.3f} s: "
               f"floor with the switch points solved in full and every other point free "
               f"{floor:.2f} s (target {TARGET.get(nmax)} s)", flush=True)
+        ex = ", ".join(f"step {i}: {a:.3g} -> {b:.3g}" for i, a, b in st["verdict_examples"])
+        print(f"  stability verdict changes: {st['verdict_changes']}, of them at a switch of the "
+              f"leading pair {st['verdict_changes_at_leading_switch']} (max Re lambda / W "
+              f"before -> after: {ex})", flush=True)
     print(json.dumps(summary))
 
 
