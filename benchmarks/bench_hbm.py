@@ -54,9 +54,14 @@ def hill_cost(br):
     return float(np.sum(times)), float(np.median(times))
 
 
+def two_core_floor(t_cont, t_hill):
+    """Wall-time floor of a serial tracer with Hill problems sharing both cores with it."""
+    return max(t_cont, (t_hill + t_cont) / 2)
+
+
 def floor_line(label, t_cont, t_hill, per_point, points, t_full):
     """One printed line (and dict) of the time split of a continuation with Hill."""
-    floor = max(t_cont, (t_hill + t_cont) / 2)
+    floor = two_core_floor(t_cont, t_hill)
     print(f"  {label}: continuation alone {t_cont:.3f} s; Hill alone {t_hill:.3f} s CPU "
           f"({points} points, median {per_point * 1e3:.2f} ms each); floor on 2 cores "
           f"{floor:.3f} s against {t_full:.3f} s measured", flush=True)

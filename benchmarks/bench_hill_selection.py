@@ -41,6 +41,7 @@ import geardyn  # noqa: E402  (first: one BLAS thread before numpy)
 import numpy as np  # noqa: E402
 from geardyn.engine import hbm, hill  # noqa: E402
 from geardyn.engine.continuation import solve_and_continue  # noqa: E402
+from bench_hbm import two_core_floor  # noqa: E402
 
 TARGET = {6: 0.3, 12: 5.0}
 
@@ -59,8 +60,7 @@ def selection_along(br):
         dt = time.perf_counter() - t
         Wb = w / basis.eta
         chosen = np.array([np.min(np.abs(lam[j] - sel)) == 0.0 for j in range(lam.size)])
-        phase = lam.imag * 2 * np.pi / Wb
-        negative_real = (np.cos(phase) < 0) & (np.abs(np.sin(phase)) <= hill.TOL_PD)
+        negative_real = hill.negative_real_multiplier(lam, 2 * np.pi / Wb)
         partner = np.array([(not chosen[j]) and negative_real[j]
                             and np.min(np.abs(lam[j] - np.conj(sel))) <= 1e-9 * (abs(lam[j]) + Wb)
                             for j in range(lam.size)])
@@ -126,7 +126,7 @@ def main(argv=None):
             cont.append(time.perf_counter() - t)
         st = statistics_of(selection_along(br))
         t_cont = statistics.median(cont)
-        floor = max(t_cont, (t_cont + st["switches"] * st["hill_ms_per_point"] / 1e3) / 2)
+        floor = two_core_floor(t_cont, st["switches"] * st["hill_ms_per_point"] / 1e3)
         st.update(continuation_s=t_cont, floor_switches_full_s=floor, target_s=TARGET.get(nmax))
         summary[f"nmax{nmax}"] = st
         n1 = st["points"] - 1

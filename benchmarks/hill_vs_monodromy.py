@@ -86,7 +86,8 @@ def main(argv=None):
         if "disagree_wbar" in r:
             w = r["worst_point"]
             print(f"  Hill-stable, monodromy-unstable at w_bar {r['disagree_wbar'][0]:.4f}-"
-                  f"{r['disagree_wbar'][1]:.4f}: largest |mu| median {r['disagree_mu_median']:.3g}, "
+                  f"{r['disagree_wbar'][1]:.4f}: largest |mu| median "
+                  f"{r['disagree_mu_median']:.3g}, "
                   f"max {r['disagree_mu_max']:.3g}; at the max (w_bar {w['wbar']:.5f}) as nt "
                   f"grows: " + ", ".join(f"nt={nt}: {m:.3g}" for nt, m in w["nt_mu"]), flush=True)
     print(json.dumps(summary))

@@ -558,6 +558,8 @@ def _jsonable(obj):
 
 # ------------------------------------------------------------------------- NetCDF
 NETCDF_ENGINE = "netcdf4"
+
+
 def save_map(ds, path) -> Path:
     """Write the map as NetCDF-4 (netCDF4 engine: variable-length strings for the regimes,
     motions and reasons, compressed variables), atomically (:mod:`geardyn._atomic`)."""

@@ -189,8 +189,7 @@ def _pick(lam, order, count, T):
     """The first ``count`` eigenvalues of ``order`` (increasing |kappa|), the conjugate
     partner of a kept exponent with a real negative multiplier skipped (module docstring);
     if fewer than ``count`` remain, the skipped ones fill up, in order."""
-    phase = lam.imag * T
-    negative_real = (np.cos(phase) < 0) & (np.abs(np.sin(phase)) <= TOL_PD)
+    negative_real = negative_real_multiplier(lam, T)
     pick, skipped = [], []
     for j in order:
         if len(pick) == count:
@@ -202,6 +201,13 @@ def _pick(lam, order, count, T):
         pick.append(j)
     pick += skipped[:count - len(pick)]
     return np.asarray(pick, dtype=int)
+
+
+def negative_real_multiplier(lam, T):
+    """Which exponents have a real negative multiplier over the base period T, to TOL_PD
+    (the period-doubling case of :func:`_pick`, module docstring)."""
+    phase = np.asarray(lam).imag * T
+    return (np.cos(phase) < 0) & (np.abs(np.sin(phase)) <= TOL_PD)
 
 
 def multipliers(exponents, w, eta):

@@ -61,7 +61,8 @@ def atomic_open(path, mode: str = "w", encoding: str = "utf-8"):
     if mode not in ("w", "wb"):
         raise ValueError(f"mode: must be 'w' or 'wb', got {mode!r}")
     with atomic_path(path) as tmp:
-        with open(tmp, mode, **({} if "b" in mode else {"encoding": encoding, "newline": ""})) as fh:
+        text = {} if "b" in mode else {"encoding": encoding, "newline": ""}
+        with open(tmp, mode, **text) as fh:
             yield fh
 
 

@@ -8,8 +8,8 @@ Layout of Figs. 3 and 5-15: three stacked panels (a) delta_4(t)(max), (b) delta_
 (which folds back): stable parts with the caption's line key, unstable parts thin,
 dashed *and* faded in the same colour (so that stability is not told by line style alone
 where the series differ by style; the legend names the method of the verdict, Hill for HBM
-solutions, Floquet for orbits found by shooting), and HBM points that are not orbits of the equations
-(column ``orbit`` False: the one-period shooting check fails, docs/model.md section 19)
+solutions, Floquet for orbits found by shooting), and HBM points that are not orbits of the
+equations (column ``orbit`` False: the one-period shooting check fails, docs/model.md section 19)
 with grey crosses over them. A series that coincides with another is said to in the
 legend and drawn with sparse open markers, so both show. Bifurcation diagrams use "●" for
 stable and a red "+" for unstable values (caption of Figs. 11-15); NS results use the
@@ -164,7 +164,8 @@ class PaperFigure:
         Stable parts get line key ``ls``; unstable parts (``df[stable] == False``) are thin,
         dashed and faded in the same colour; ``stability`` names the method of the verdicts
         in the legend ("Hill": HBM exponents, "Floquet": multipliers of orbits by shooting).
-        Without a ``stable`` column everything is solid. Rows with ``orbit == False`` get grey crosses ("not an orbit"). With
+        Without a ``stable`` column everything is solid. Rows with ``orbit == False`` get
+        grey crosses ("not an orbit"). With
         ``coincides`` (the label of a series drawn before) the legend says so and the
         curve is drawn with sparse open markers on top.
         """
