@@ -35,6 +35,9 @@ malfunction. 1 when a notebook failed to run (an exception) or a claim check err
 With ``--strict`` a claim measured as not reproduced also gives exit status 1. 2 for a
 bad option or output folder (one line; nothing is written). 130 / 143 when interrupted
 by SIGINT / SIGTERM.
+
+``--jobs N`` above the CPU count (``os.cpu_count()``) is capped at it, with a one-line
+note; ``--list`` lists the runs ``--only`` selects (all without it).
 """
 from __future__ import annotations
 
@@ -140,35 +143,40 @@ RUNS = (
     Run("fig_map_k_C4", RATTLE_MAPS, dict(figure="fig_map_k_C4", parameter="k_C4",
                                           ratio_start=0.6, ratio_end=1.2),
         ("fig_map_k_c4",), 3.0, ("fig_map_k_C4.nc", "fig_map_k_C4_thresholds.csv")),
-    # the same T_Du map by NS on a coarser grid: the physical rattle power, also where the
-    # HBM solutions are not orbits (docs/model.md, section 19)
-    Run("fig_map_T_Du_ns", RATTLE_MAPS, dict(figure="fig_map_T_Du_ns", parameter="T_Du",
-                                             ratio_start=0.5, ratio_end=2.0, method="ns",
-                                             n_ratios=11, n_wbar=26, quick_n_ratios=3,
-                                             quick_n_wbar=4),
-        ("fig_map_t_du_ns",), 4.0, ("fig_map_T_Du_ns.nc", "fig_map_T_Du_ns_thresholds.csv")),
+    # the same T_Du map on a coarser grid by the auto method, geardyn's default: HBM where a
+    # solution is a quiet motion, NS (the physical rattle power) elsewhere - where the HBM
+    # solutions are not motions (docs/model.md, sections 19-20); checked against the
+    # brute-force NS map of the same grid by benchmarks/bench_maps.py
+    Run("fig_map_T_Du_auto", RATTLE_MAPS, dict(figure="fig_map_T_Du_auto", parameter="T_Du",
+                                               ratio_start=0.5, ratio_end=2.0, method="auto",
+                                               map_options={"stability": "floquet"},
+                                               n_ratios=11, n_wbar=26, quick_n_ratios=3,
+                                               quick_n_wbar=4),
+        ("fig_map_t_du_auto",), 4.0, ("fig_map_T_Du_auto.nc",
+                                      "fig_map_T_Du_auto_thresholds.csv")),
 )
 
 
 def known_ids() -> dict:
-    """Every id accepted by --only -> its run."""
-    return {c: r for r in RUNS for c in (r.id,) + r.covers}
+    """Every id accepted by --only (in lower case: --only ignores case) -> its run."""
+    return {c.lower(): r for r in RUNS for c in (r.id,) + r.covers}
 
 
 def select_runs(only: str | None) -> list[Run]:
-    """The runs named by ``--only`` (all when not given). Raises ValueError for an empty
-    or unknown id, with the known ones."""
+    """The runs named by ``--only`` (all when not given; ids in any case), in the order
+    of ``RUNS``. Raises ValueError for an empty or unknown id (as given), with the known
+    ones."""
     if only is None:
         return list(RUNS)
     known = known_ids()
-    wanted = [w.strip().lower() for w in only.split(",") if w.strip()]
+    wanted = [w.strip() for w in only.split(",") if w.strip()]
     if not wanted:
         raise ValueError(f"--only: no run id given (known: {', '.join(sorted(known))})")
-    bad = [w for w in wanted if w not in known]
+    bad = [w for w in wanted if w.lower() not in known]
     if bad:
         raise ValueError(f"--only: unknown id(s) {', '.join(bad)}; known: "
                          f"{', '.join(sorted(known))}")
-    ids = {known[w].id for w in wanted}
+    ids = {known[w.lower()].id for w in wanted}
     return [r for r in RUNS if r.id in ids]
 
 
@@ -411,8 +419,10 @@ def parse_args(argv=None):
     ap.add_argument("--only", metavar="IDS",
                     help="comma-separated figure ids, e.g. fig05,fig11 (see --list)")
     ap.add_argument("--jobs", "-j", type=int, default=min(4, os.cpu_count() or 1),
-                    help="notebook runs in parallel processes (default: %(default)s)")
-    ap.add_argument("--list", action="store_true", help="list the notebook runs and exit")
+                    help="notebook runs in parallel processes, at most the CPUs of this "
+                         f"machine ({os.cpu_count() or 1}; default: %(default)s)")
+    ap.add_argument("--list", action="store_true",
+                    help="list the notebook runs (those of --only when given) and exit")
     ap.add_argument("--out", default=str(ROOT / "paper_figures"),
                     help="output folder (default: paper_figures/)")
     ap.add_argument("--cache-dir", default=None,
@@ -427,27 +437,35 @@ def parse_args(argv=None):
     ap.add_argument("--progress-every", type=float, default=60.0, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.jobs < 1:
-        ap.error("--jobs: must be at least 1")
+        ap.error(f"--jobs: must be at least 1, got {args.jobs}")
     if not args.progress_every > 0:
         ap.error("--progress-every: must be positive")
-    if args.list:
-        return args
     try:
         args.runs = select_runs(args.only)
-        args.out = check_folder("--out", args.out)
-        args.cache_dir = check_folder("--cache-dir", args.cache_dir) if args.cache_dir \
-            else args.out / ".cache"
     except ValueError as exc:
         ap.error(str(exc))
+    if not args.list:
+        try:
+            args.out = check_folder("--out", args.out)
+            args.cache_dir = check_folder("--cache-dir", args.cache_dir) if args.cache_dir \
+                else args.out / ".cache"
+        except ValueError as exc:
+            ap.error(str(exc))
+    cpus = os.cpu_count() or 1
+    if args.jobs > cpus:   # more notebook runs at once than CPUs only slows each down
+        print(f"reproduce.py: note: --jobs {args.jobs} capped at {cpus}, the number of CPUs "
+              "of this machine", file=sys.stderr, flush=True)
+        args.jobs = cpus
     return args
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
     if args.list:
-        print(f"{'run':7s} {'notebook':34s} {'--only ids':40s} parameters")
-        for r in RUNS:
-            print(f"{r.id:7s} {r.notebook:34s} {','.join(r.covers):40s} "
+        w = max(7, *(len(r.id) for r in args.runs))
+        print(f"{'run':{w}s} {'notebook':34s} {'--only ids':40s} parameters")
+        for r in args.runs:
+            print(f"{r.id:{w}s} {r.notebook:34s} {','.join(r.covers):40s} "
                   f"{ {k: v for k, v in r.params.items() if k != 'labels'} }")
         return 0
     import datetime as _dt

@@ -1,9 +1,11 @@
-"""Benchmark: HBM continuation with Hill stability, and HBM against NS on one grid.
+"""Benchmark: HBM continuation with its stability verdict, and HBM against NS on one grid.
 
 Case IV, zeta = 0.013, w_bar 0.80 -> 1.00:
-  1. harmonics up to 6 w (N_max = 6, eta = 2; docs/model.md section 12), Hill at every
-     point: wall seconds (median of --repeat runs after a JIT warm-up), points, folds,
-     completed? (issue 17's target: <= 0.3 s);
+  1. harmonics up to 6 w (N_max = 6, eta = 2; docs/model.md section 12), the default
+     verdict (Floquet, geardyn.engine.floquet) and Hill's side by side at every point:
+     wall seconds (median of --repeat runs after a JIT warm-up), points, folds, completed?,
+     and the one-period return check (hbm_response's verify) per point, median of 40
+     points (target with Floquet: <= 0.5 s);
   2. the same up to 12 w (N_max = 12; target <= 5 s) and 24 w (N_max = 24, --repeat-24 runs;
      measured and reported);
   3. NS (geardyn.simulate_sweep, up and down) on the 41-point grid 0.80:0.005:1.00 against
@@ -30,10 +32,22 @@ import numpy as np  # noqa: E402
 from geardyn.engine.continuation import solve_and_continue  # noqa: E402
 
 
-def hbm_run(sys_, nmax, eta, w0=0.80, w1=1.00, **kw):
+def hbm_run(sys_, nmax, eta, w0=0.80, w1=1.00, stability="hill", **kw):
     t = time.perf_counter()
-    br = solve_and_continue(sys_, w0, w1, nmax=nmax, eta=eta, stability=True, **kw)
+    br = solve_and_continue(sys_, w0, w1, nmax=nmax, eta=eta, stability=stability, **kw)
     return time.perf_counter() - t, br
+
+
+def return_check_cost(br, n=40):
+    """Median seconds of the one-period return check (shooting.return_residual, the
+    tolerance hbm_response uses) over n points spread along the branch."""
+    from geardyn.engine.shooting import return_residual
+    times = []
+    for i in np.linspace(0, len(br) - 1, min(n, len(br))).astype(int):
+        t = time.perf_counter()
+        return_residual(br, int(i))
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
 
 
 def hill_cost(br):
@@ -82,6 +96,7 @@ def main(argv=None):
     sys_ = geardyn.Driveline(p).system()
     summary = {}
     hbm_run(sys_, 6, 2, 0.80, 0.81)  # JIT warm-up (force kernels)
+    hbm_run(sys_, 6, 2, 0.80, 0.81, stability="floquet")
     for nmax, extra in ((6, {}), (12, {"max_points": a.max_points}),
                         (24, {"max_points": a.max_points_24})):
         if nmax == 24 and a.skip_24:
@@ -92,6 +107,18 @@ def main(argv=None):
             dt, br = hbm_run(sys_, nmax, 2, **extra)
             times.append(dt)
         med = statistics.median(times)
+        fl = [hbm_run(sys_, nmax, 2, stability="floquet", **extra) for _ in range(repeat)]
+        med_fl = statistics.median(t for t, _ in fl)
+        br_fl = fl[-1][1]
+        rc = return_check_cost(br_fl)
+        print(f"HBM up to {nmax} w, Floquet every point (the default verdict): median "
+              f"{med_fl:.3f} s over {repeat} (runs {', '.join(f'{t:.3f}' for t, _ in fl)}), "
+              f"{len(br_fl)} points, {sum(br_fl.stable)} stable; return check "
+              f"{rc * 1e3:.1f} ms per point (x {len(br_fl)} = {rc * len(br_fl):.2f} s)",
+              flush=True)
+        summary[f"hbm_n{nmax}_floquet"] = dict(median_s=med_fl, points=len(br_fl),
+                                               stable=int(sum(br_fl.stable)),
+                                               return_check_ms_per_point=rc * 1e3)
         summary[f"hbm_n{nmax}"] = dict(median_s=med, runs_s=times, points=len(br),
                                        folds=int(sum(br.fold)), completed=br.completed,
                                        stop_reason=br.stop_reason,

@@ -143,7 +143,7 @@ def main():
     line("B. driveline, period-1 branch w_bar 0.80 -> 1.00 from the linear start "
          "(multipliers at every point)")
     t0 = time.perf_counter()
-    dfB = orbit_response(p, 0.80, 1.00, switch=False, max_points=npts)
+    dfB = orbit_response(p, 0.80, 1.00, switch=False, max_points=npts, impacting_starts=False)
     tB = time.perf_counter() - t0
     table_summary("shooting", dfB, tB)
     events_summary(dfB)

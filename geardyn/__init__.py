@@ -26,6 +26,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 # Every engine module that holds a compiled kernel or that a kernel calls into (numba
 # keys its on-disk cache on the kernel's own file only).
 KERNEL_MODULES = ("lapack.py", "forces.py", "system.py", "hbm.py", "newton.py", "hill.py",
+                  "floquet.py",
                   "rk.py")
 
 
@@ -72,7 +73,7 @@ from .driveline.diagrams import bifurcation, thresholds  # noqa: E402
 from .driveline.maps import rattle_map  # noqa: E402
 from .driveline.orbits import orbit_response, orbit_bifurcation  # noqa: E402
 
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: E402  (the package metadata)
 __all__ = ["Parameters", "paper_parameters", "load_tables", "Driveline", "System",
            "make_system", "solve_and_continue", "continue_parameter", "Branch",
            "hbm_response", "hbm_sweep", "simulate", "simulate_sweep", "bifurcation",

@@ -27,8 +27,14 @@ def test_explorer_headless(tmp_path):
     text = _summaries(tmp_path / "a.ipynb")[0]
     s = eval(text.split("drawn:", 1)[1].strip())          # the summary dict printed
     assert s["completed"] and s["points"] > 100
-    assert s["stable regimes"] == ["double", "none", "single"]     # Case IV, zeta = 0.013
-    assert 1e-4 < s["max impact energy, stable (J)"] < 1e-3
+    # Case IV, zeta = 0.013, the default (Floquet) verdict: the double-sided HBM solutions
+    # that Hill calls stable are unstable in their own linearisation
+    assert s["stable regimes"] == ["none", "single"]
+    # the Floquet-stable solutions barely touch a flank; the motion at w_bar 0.9 rattles
+    # (NS, the star) with 10-100 x the largest HBM rattle power there
+    assert s["stability"] == "floquet"
+    assert s["max impact energy, stable (J)"] < 1e-5
+    assert s["ns rattle power (W)"] > 10 * s["hbm rattle power at ns_wbar (W)"] > 0
     assert s["not an orbit"] > 0 and s["cache"] == "computed"
     assert list((tmp_path / "cache").rglob("*.pkl"))
     pm.execute_notebook(str(ROOT / "notebooks" / "07_explorer.ipynb"),

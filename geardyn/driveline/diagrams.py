@@ -36,6 +36,7 @@ import numpy as np
 import pandas as pd
 
 from ..engine import hbm
+from ..engine import stability as _stability
 from ..engine.continuation import solve_and_continue
 from ..engine.curves import (bases, check_range, count_solutions, is_stable, output_stats,
                              parameter_diagram, polylines, same, solve_layout)
@@ -101,7 +102,7 @@ def system_of_ratio(params: Parameters, parameter: str):
 
 # -------------------------------------------------------------------- the driveline
 def start_solutions(params: Parameters, wbar=0.9, nmax=6, eta=2, freq_range=(0.8, 1.05),
-                    nt=None, **options):
+                    nt=None, stability="floquet", **options):
     """Every coexisting HBM solution at ``wbar`` for ``params`` (module docstring).
 
     Returns ``(starts, freq_branch)``: ``starts`` a list of dicts with ``X`` (harmonics in
@@ -111,7 +112,7 @@ def start_solutions(params: Parameters, wbar=0.9, nmax=6, eta=2, freq_range=(0.8
     """
     sys = Driveline(params).system()
     fb = solve_and_continue(sys, freq_range[0], freq_range[1], nmax=nmax, eta=eta, nt=nt,
-                            **options)
+                            stability=stability, **options)
     lam = np.asarray(fb.lam)
     w = wbar * sys.omega_ref
     ok, failed = [], []
@@ -127,7 +128,7 @@ def start_solutions(params: Parameters, wbar=0.9, nmax=6, eta=2, freq_range=(0.8
             continue
         if any(same(sys, s["Xb"], X) for s in ok):
             continue     # two crossings that refine to one solution (next to a fold)
-        st, _ = is_stable(sys, fb.basis, X, w)
+        st, _ = is_stable(sys, fb.basis, X, w, stability)
         ok.append(dict(Xb=X, X=hbm.to_full(X, fb.requested) if fb.reduced else X.copy(),
                        d4=output_stats(sys, fb.basis, X, "d4", 1e3), stable=bool(st),
                        crossing=i))
@@ -138,7 +139,7 @@ def start_solutions(params: Parameters, wbar=0.9, nmax=6, eta=2, freq_range=(0.8
 def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_end: float,
                 wbar: float = 0.9, nmax: int = 6, eta: int = 2, freq_range=(0.8, 1.05),
                 max_legs: int = 8, max_points: int = 3000, end_starts: bool = True,
-                nt: int | None = None, **options) -> pd.DataFrame:
+                nt: int | None = None, stability="floquet", **options) -> pd.DataFrame:
     """Bifurcation diagram of delta_4 at fixed ``wbar`` against ``parameter``/nominal.
 
     ``parameter`` is one of ``PARAMETERS`` (T_Du, zeta, k_C4, I_f, I_ou); its nominal
@@ -150,10 +151,12 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
     does not (a part a failed trace missed, or a curve not reaching the nominal ratio) is
     traced. ``max_legs``/``max_points``: legs and points per curve and direction; ``nt``:
     AFT samples per excitation period of every HBM solve (default: the basis' rule);
-    ``options`` go to the tracer (``ds, ds_max, ds_min, lam_scale, tol, max_angle, ...``).
+    ``stability``: the verdict of every point (:mod:`geardyn.engine.stability`:
+    ``"floquet"``, the default, or ``"hill"``, the paper's method); ``options`` go to the
+    tracer (``ds, ds_max, ds_min, lam_scale, tol, max_angle, ...``).
 
     Returns a DataFrame in curve order: ``ratio, d4_max, d4_mean, d4_min`` (mm),
-    ``stable`` (Hill), ``regime``, ``branch`` (one polyline), ``curve`` (connected curve),
+    ``stable`` (the verdict), ``regime``, ``branch`` (one polyline), ``curve`` (connected curve),
     ``fold`` (the tangent turns in ratio here), ``value`` (the parameter), ``leg``,
     ``newton_iterations``, ``bifurcation`` ("pd", "bp", "ns" or ""), and the impact and
     energy measures of every point (:mod:`geardyn.driveline.impacts`: ``impacts_drive``,
@@ -179,7 +182,11 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
     max_legs, max_points = check_integer("max_legs", max_legs), \
         check_integer("max_points", max_points, 2)
     end_starts = check_flag("end_starts", end_starts)
-    check_trace_options(options, extra=("nt", "stability", "symmetry", "quadrature"))
+    check_trace_options(options, extra=("nt", "symmetry", "quadrature"))
+    verdict = _stability.choose(stability)
+    if verdict is None:
+        raise ValueError("stability: a bifurcation diagram needs a verdict ('floquet' or "
+                         "'hill'), got False")
     t0 = time.perf_counter()
     lo, hi = float(ratio_start), float(ratio_end)
     for name, r in (("ratio_start", lo), ("ratio_end", hi)):   # e.g. zeta must stay < 1
@@ -187,7 +194,8 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
             parameters_at(params, parameter, r)
         except ValueError as exc:
             raise ValueError(f"{name}: {parameter} at ratio {r} is invalid: {exc}") from None
-    starts, fb = start_solutions(params, wbar, nmax, eta, freq_range, nt=nt)
+    starts, fb = start_solutions(params, wbar, nmax, eta, freq_range, nt=nt,
+                                 stability=verdict)
     origin = [(1.0, s) for s in starts]
     freq_branches = [dict(ratio=1.0, completed=fb.completed, stop_reason=fb.stop_reason,
                           points=len(fb), seconds=fb.seconds,
@@ -195,7 +203,7 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
     if end_starts:
         for r in sorted({lo, hi} - {1.0}):
             s_r, fb_r = start_solutions(parameters_at(params, parameter, r), wbar, nmax, eta,
-                                        freq_range, nt=nt)
+                                        freq_range, nt=nt, stability=verdict)
             origin += [(r, s) for s in s_r]
             freq_branches.append(dict(ratio=r, completed=fb_r.completed,
                                       stop_reason=fb_r.stop_reason, points=len(fb_r),
@@ -206,7 +214,8 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
                           [s["X"] for r, s in ok if r == 1.0], 1.0, lo, hi, wbar, nmax, eta,
                           output="d4", scale=1e3, max_legs=max_legs, max_points=max_points,
                           param_name="ratio", nt=nt,
-                          more_starts=[(r, s["X"]) for r, s in ok if r != 1.0], **options)
+                          more_starts=[(r, s["X"]) for r, s in ok if r != 1.0],
+                          stability=verdict, **options)
     nominal = nominal_value(params, parameter)
     df = pd.DataFrame({
         "ratio": d["p"].to_numpy(float), "d4_max": d["max"].to_numpy(float),
@@ -237,7 +246,8 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
              for f in a["folds"]]
     df.attrs.update(
         parameter=parameter, nominal=nominal, wbar=float(wbar), nmax=int(nmax),
-        eta=int(eta), nt=nt, ratio_range=(lo, hi), b=float(params.b), starts=start_info,
+        eta=int(eta), nt=nt, stability=verdict.name, ratio_range=(lo, hi),
+        b=float(params.b), starts=start_info,
         curves=a["curves"], complete=a["complete"], stop_reasons=a["stop_reasons"],
         folds=folds, harmonics=a["harmonics"], lam_scale=a["lam_scale"],
         frequency_branches=freq_branches, params=params, seconds=time.perf_counter() - t0,
@@ -492,7 +502,8 @@ def hbm_solutions_at(df: pd.DataFrame, ratio: float, params: Parameters | None =
     """The diagram's solutions at ``ratio``, each refined by Newton at exactly ``ratio``.
 
     Dicts with ``X`` (harmonics, (nmax, eta) layout), ``d4`` (max, mean, min, mm),
-    ``stable`` (Hill at the refined solution), ``branch``, ``converged``; duplicates
+    ``stable`` (the diagram's verdict at the refined solution), ``branch``, ``converged``;
+    duplicates
     (one Newton solution reached from two crossings) removed; sorted by peak-to-peak.
     """
     params = params if params is not None else df.attrs["params"]
@@ -513,7 +524,7 @@ def hbm_solutions_at(df: pd.DataFrame, ratio: float, params: Parameters | None =
             continue
         if any(o["converged"] and same(sys, o["X"], Xf, 1e-5) for o in out):
             continue
-        st, _ = is_stable(sys, basis, X, w)
+        st, _ = is_stable(sys, basis, X, w, df.attrs.get("stability", "floquet"))
         out.append(dict(branch=s["branch"], converged=True, X=Xf,
                         d4=output_stats(sys, basis, X, "d4", 1e3), stable=bool(st),
                         state=hbm.start_state(basis, X, w)))

@@ -20,7 +20,8 @@ paper configuration; when a trace stops, the rest is traced from the other end),
 branch polyline is cut at every grid w_bar (every crossing: all coexisting solutions,
 through the folds), and each crossing is refined by Newton at exactly that w_bar
 (:func:`geardyn.engine.newton.solve_fixed` from the interpolated harmonics), so that the
-values do not depend on the continuation step. At each refined solution: Hill stability,
+values do not depend on the continuation step. At each refined solution: its stability
+(the verdict ``stability``, Floquet's by default),
 the one-period return residual (shooting check, docs/model.md section 19, integrated at
 ``RETURN_TOL``; ``orbit`` = residual <= ``ORBIT_RESIDUAL``), delta_4 max/mean/min, regime and the impact/energy
 measures. The solutions at a grid point are ordered by delta_4 peak-to-peak: that is the
@@ -60,11 +61,12 @@ import numpy as np
 
 from .._atomic import atomic_path
 from ..engine import curves, hbm
+from ..engine import stability as _stability
 from ..engine.continuation import Branch, solve_and_continue
 from ..engine.newton import solve_fixed
 from ..engine.shooting import ORBIT_RESIDUAL, return_residual
 from . import impacts as _impacts
-from .cluster import run_tasks
+from .cluster import TaskResult, run_tasks
 from .diagrams import (LAND_TOL_MM, PARAMETERS, bifurcation, hbm_solutions_at, nominal_value,
                        parameters_at)
 from .measures import classify_regime
@@ -83,9 +85,11 @@ CATEGORIES = ("none", "single", "double", "chaotic", "not an orbit", "no stable 
 POINT_FLOATS = ("d4_max", "d4_mean", "d4_min") + _impacts.COLUMNS
 HBM_FLOATS = POINT_FLOATS + ("stable", "return_residual", "orbit")
 NS_FLOATS = POINT_FLOATS + ("lyapunov", "converged", "multiplicity", "periods")
+AUTO_NS_FLOATS = NS_FLOATS + ("rattle_power_hw", "impact_energy_hw", "ci_periods")
 STRINGS = ("regime", "motion")
-METHODS = ("hbm", "ns")
+METHODS = ("auto", "hbm", "ns")
 SWEEPS = ("up", "down")
+AUTO_INTERVAL = 0.05      # NS cells of an auto map: rattle power to +-5 % (95 % interval)
 
 
 # --------------------------------------------------------------------------- inputs
@@ -110,10 +114,10 @@ def _check_parameter(name, parameter):
 
 
 # ----------------------------------------------------------------- HBM point values
-def _point_values(sys, basis, X, wbar, b, m_eq, verify):
+def _point_values(sys, basis, X, wbar, b, m_eq, verify, stability="floquet"):
     """Every per-solution value of the map at one refined HBM solution."""
     w = wbar * sys.omega_ref
-    st, _ = curves.is_stable(sys, basis, X, w)
+    st, _ = curves.is_stable(sys, basis, X, w, stability)
     d4 = curves.output_stats(sys, basis, X, "d4", 1e3)
     row = dict(d4_max=d4[0], d4_mean=d4[1], d4_min=d4[2],
                regime=classify_regime(d4[2] * 1e-3, b), stable=float(bool(st)))
@@ -159,7 +163,8 @@ def _crossing_starts(traces, g):
 
 
 def frequency_task(params, parameter, ratio, wbar, nmax=6, eta=2, verify=True,
-                   trace_stability=False, harmonics=False, **options) -> dict:
+                   trace_stability=False, harmonics=False, stability="floquet",
+                   **options) -> dict:
     """One HBM column of a map: the solutions at every grid ``wbar`` for ``parameter`` at
     ``ratio`` (module docstring). ``options``: the tracer's (``hill_workers`` defaults to
     0: one thread per task). Returns plain arrays (cacheable); with ``harmonics`` also
@@ -192,7 +197,8 @@ def frequency_task(params, parameter, ratio, wbar, nmax=6, eta=2, verify=True,
             if any(curves.same(sys, Xf, s[0]) for s in sols):
                 continue
             sols.append((Xf, br.basis, X))
-        pts = [dict(_point_values(sys, basis, X, gi, p.b, dl.mesh_mass, verify), X=Xf)
+        pts = [dict(_point_values(sys, basis, X, gi, p.b, dl.mesh_mass, verify, stability),
+                    X=Xf)
                for Xf, basis, X in sols]
         pts.sort(key=lambda r: r["d4_max"] - r["d4_min"])
         rows.append(pts)
@@ -218,7 +224,7 @@ def frequency_task(params, parameter, ratio, wbar, nmax=6, eta=2, verify=True,
 
 
 def parameter_task(params, parameter, ratio, parameter2, ratios2, wbar, nmax=6, eta=2,
-                   verify=True, **options) -> dict:
+                   verify=True, stability="floquet", **options) -> dict:
     """One HBM column of a two-parameter map at fixed ``wbar``: the bifurcation diagram in
     ``parameter2`` for ``parameter`` at ``ratio``, cut and refined at the grid ``ratios2``
     (which must bracket 1, the diagram's start)."""
@@ -228,7 +234,7 @@ def parameter_task(params, parameter, ratio, parameter2, ratios2, wbar, nmax=6, 
     opts = dict(options)
     opts.setdefault("hill_workers", 0)
     bif = bifurcation(p1, parameter2, float(min(g[0], 1.0)), float(max(g[-1], 1.0)),
-                      wbar=wbar, nmax=nmax, eta=eta, **opts)
+                      wbar=wbar, nmax=nmax, eta=eta, stability=stability, **opts)
     full = hbm.HarmonicBasis(nmax, eta)
     rbasis = full.reduced()
     rows = []
@@ -243,7 +249,8 @@ def parameter_task(params, parameter, ratio, parameter2, ratios2, wbar, nmax=6, 
             X = s["X"]
             basis, Xb = (rbasis, hbm.to_reduced(X, full)) if hbm.is_T_periodic(X, full) \
                 else (full, X)
-            pts.append(_point_values(sys, basis, Xb, wbar, p2.b, dl.mesh_mass, verify))
+            pts.append(_point_values(sys, basis, Xb, wbar, p2.b, dl.mesh_mass, verify,
+                                     stability))
         pts.sort(key=lambda r: r["d4_max"] - r["d4_min"])
         rows.append(pts)
     out = _table(rows, HBM_FLOATS)
@@ -252,6 +259,173 @@ def parameter_task(params, parameter, ratio, parameter2, ratios2, wbar, nmax=6, 
                reason="; ".join(bif.attrs["stop_reasons"]), points=len(bif),
                seconds=time.perf_counter() - t0)
     return out
+
+
+# ----------------------------------------------------------------------------- auto
+def _runs(mask):
+    """(first, last) index of every run of True in ``mask``."""
+    out, i, n = [], 0, mask.size
+    while i < n:
+        if mask[i]:
+            j = i
+            while j + 1 < n and mask[j + 1]:
+                j += 1
+            out.append((i, j))
+            i = j + 1
+        else:
+            i += 1
+    return out
+
+
+def _start_state(col, full, i, w, motions_only, pick):
+    """The phase-zero state of a solution at grid point i of an HBM column (``pick``:
+    "low" or "high", the smallest or largest delta_4 peak-to-peak), among its motions when
+    ``motions_only``; None when there is none."""
+    ok = np.isfinite(col["d4_max"][i])
+    if motions_only:
+        ok &= (col["stable"][i] == 1.0) & (col["orbit"][i] == 1.0)
+    cand = np.flatnonzero(ok)
+    if not cand.size:
+        return None
+    p2p = col["d4_max"][i][cand] - col["d4_min"][i][cand]
+    j = cand[np.argmin(p2p) if pick == "low" else np.argmax(p2p)]
+    X = col["X"][i, j]
+    if hbm.is_T_periodic(X, full):
+        rb = full.reduced()
+        return hbm.start_state(rb, hbm.to_reduced(X, full), w)
+    return hbm.start_state(full, X, w)
+
+
+def auto_frequency_task(params, parameter, ratio, wbar, nmax=6, eta=2, stability="floquet",
+                        interval=AUTO_INTERVAL, max_interval_periods=1000, ns_options=None,
+                        **options) -> dict:
+    """One column of an auto map (``method="auto"``): the HBM column
+    (:func:`frequency_task`, with the return check) and then time integration only in
+    the cells that HBM cannot answer.
+
+    HBM answers a cell when one of its solutions there is a motion (stable by
+    ``stability`` and an orbit) that does not impact, and no solution there impacts. Every
+    other cell - no motion, or an impacting solution - is integrated: an impacting HBM
+    solution with harmonics up to 6 w gives impact speeds, and so a rattle power, 10-100 x
+    below the motion's even where it returns as an orbit, and where one coexists with a
+    quiet motion the rattling attractor is found only in time (docs/model.md, section 19;
+    benchmarks/README.md, rattle maps). Each run of such cells is swept up by NS
+    (:func:`~geardyn.driveline.response.simulate_sweep`, the state carried from one cell
+    to the next) from the motion of the cell before it (the one of smallest delta_4
+    peak-to-peak; else the HBM solution of the run's first cell, else the linear
+    response), and also down from the cell after it (largest peak-to-peak) where HBM shows
+    coexistence in or next to the run (two or more solutions at a cell). The rattle power
+    of an irregular motion is integrated until its 95 % batch-means interval is within
+    ``interval`` x its mean (or ``max_interval_periods``). Returns the HBM arrays, the NS
+    ones as ``ns`` (n_grid x 2 sweeps, NaN where not run) and ``cell_method`` ("hbm" or
+    "ns")."""
+    t0 = time.perf_counter()
+    col = frequency_task(params, parameter, ratio, wbar, nmax, eta, verify=True,
+                         harmonics=True, stability=stability, **options)
+    p = parameters_at(params, parameter, ratio) if parameter else params
+    sys = Driveline(p).system()
+    g = grid(wbar, "wbar")
+    full = hbm.HarmonicBasis(nmax, eta)
+    motion = (col["stable"] == 1.0) & (col["orbit"] == 1.0)
+    impacts = np.isin(col["regime"], ("single", "double"))
+    trusted = (motion & ~impacts).any(axis=1) & ~impacts.any(axis=1)
+    nsol = np.nan_to_num(col["n_solutions"])
+    ns = {k: np.full((g.size, len(SWEEPS)), np.nan) for k in AUTO_NS_FLOATS}
+    ns.update({k: np.full((g.size, len(SWEEPS)), "", dtype=object) for k in STRINGS})
+    msgs = set()
+    t_ns = time.perf_counter()
+    answered = trusted.copy()         # the cells HBM answers before any sweep
+    for i0, i1 in _runs(~trusted):
+        coexist = bool((nsol[max(i0 - 1, 0):i1 + 2] >= 2).any())
+        for k, d in enumerate(SWEEPS):
+            if d == "down" and not coexist:
+                continue
+            idx = list(range(i0, i1 + 1)) if d == "up" else list(range(i1, i0 - 1, -1))
+            nb = i0 - 1 if d == "up" else i1 + 1
+            pick = "low" if d == "up" else "high"
+            w0 = g[idx[0]] * sys.omega_ref
+            x0 = _start_state(col, full, nb, w0, True, pick) if 0 <= nb < g.size else None
+            if x0 is None:
+                x0 = _start_state(col, full, idx[0], w0, False, pick)
+            ns_kw = dict(progress=False, interval=interval,
+                         max_interval_periods=max_interval_periods, **(ns_options or {}))
+            df = simulate_sweep(p, g[idx], direction=d, x0=x0, **ns_kw)
+            rows = df.to_dict(orient="records")
+            # past the run the sweep goes on while its motion still impacts (a rattle
+            # carried into cells whose HBM solutions are all quiet: hysteresis HBM cannot
+            # see), until it lands on a quiet motion
+            step = 1 if d == "up" else -1
+            j = idx[-1] + step
+            while 0 <= j < g.size and answered[j] and not np.isfinite(ns["d4_max"][j, k]) \
+                    and rows[-1]["regime"] in ("single", "double"):
+                rows += simulate_sweep(p, [g[j]], direction=d, x0=rows[-1]["state"],
+                                       **ns_kw).to_dict(orient="records")
+                trusted[j] = False
+                j += step
+            for row in rows:
+                i = int(np.argmin(np.abs(g - row["wbar"])))
+                r = _ns_row(row)
+                for name in AUTO_NS_FLOATS:
+                    ns[name][i, k] = float(row[name]) if name in row else r[name]
+                for name in STRINGS:
+                    ns[name][i, k] = r[name]
+                if row["message"] != "steady":
+                    msgs.add(row["message"].split(":")[0])
+    col.pop("X", None)
+    reason = col["reason"] + ("; NS: " + "; ".join(sorted(msgs)) if msgs else "")
+    return dict(col, ns=ns, cell_method=np.where(trusted, "hbm", "ns").astype(object),
+                reason=reason, ns_cells=int((~trusted).sum()),
+                ns_seconds=time.perf_counter() - t_ns, seconds=time.perf_counter() - t0)
+
+
+def _assemble_auto(results, ratios, second, params, parameter, attrs):
+    """The auto map: the HBM variables (dim ``branch``), the NS ones prefixed ``ns_``
+    (dim ``sweep``), ``cell_method`` and the map variables of each cell from the method
+    that gave it (HBM: over its solutions that are motions; NS: over its sweeps)."""
+    import xarray as xr
+    meta = [(i, 0) for i in range(ratios.size)]
+    h = _assemble("hbm", results, meta, ratios, second, "wbar", params, parameter, attrs)
+    ns_results, ns_meta = [], []
+    for i, res in enumerate(results):
+        for k in range(len(SWEEPS)):
+            v = None
+            if res.value is not None:
+                v = {name: res.value["ns"][name][:, k] for name in res.value["ns"]}
+                v.update(completed=True, reason="")
+            ns_results.append(TaskResult(v, res.status, res.reason, res.seconds, res.cached))
+            ns_meta.append((i, k))
+    n = _assemble("ns", ns_results, ns_meta, ratios, second, "wbar", params, parameter, attrs,
+                  floats=AUTO_NS_FLOATS)
+    # HBM cells: the map variables over the solutions that are motions
+    trust = h.copy()
+    trust["stable"] = trust["stable"] * (trust["orbit"] == 1.0)
+    _map_variables(trust, "hbm")
+    method = np.full((ratios.size, second.size), "", dtype=object)
+    for i, res in enumerate(results):
+        if res.value is not None:
+            method[i] = res.value["cell_method"]
+    is_ns = method == "ns"
+    ds = h.drop_vars(["map_regime", "map_category", "coexistence", "n_stable",
+                      "impact_energy_max", "rattle_power_max"])
+    for name in list(n.data_vars):
+        if "sweep" in n[name].dims:
+            ds["ns_" + name] = n[name]
+    for name in ("map_regime", "map_category", "coexistence", "n_stable",
+                 "impact_energy_max", "rattle_power_max"):
+        ds[name] = xr.where(xr.DataArray(is_ns, dims=("ratio", "wbar")), n[name], trust[name])
+    hw = n["rattle_power_hw"].values
+    pw = np.nan_to_num(n["rattle_power"].values, nan=-1.0)
+    best = np.argmax(pw, axis=2)
+    ds["rattle_power_hw_max"] = (("ratio", "wbar"), np.where(
+        is_ns, np.take_along_axis(hw, best[..., None], 2)[..., 0], 0.0))
+    ds["cell_method"] = (("ratio", "wbar"), method)
+    ds["task_ns_seconds"] = (("ratio",), np.array(
+        [res.value["ns_seconds"] if res.value is not None else np.nan for res in results]))
+    ds["rattle_power_hw_max"].attrs.update(units="W", long_name=(
+        "half-width of the 95 % interval of rattle_power_max (NS cells; 0 at HBM cells)"))
+    ds["cell_method"].attrs.update(long_name="the method that gave the cell: hbm (a motion "
+                                             "among its HBM solutions) or ns")
+    return ds
 
 
 # ------------------------------------------------------------------------------- NS
@@ -381,7 +555,7 @@ VARIABLE_ATTRS = {
     "dissipated_clutch": ("J", "clutch hysteresis dissipation per excitation period"),
     "dissipated_mesh": ("J", "mesh dissipation per excitation period (elastic: ~0)"),
     "energy_residual": ("1", "(input - dissipations - stored change) / |input|"),
-    "stable": ("1", "Hill stability (1 stable, 0 unstable)"),
+    "stable": ("1", "stability by the map's verdict, attrs['stability'] (1 stable, 0 unstable)"),
     "return_residual": ("1", "one-period return residual of the HBM state (scaled RMS)"),
     "orbit": ("1", "1 when return_residual <= orbit_threshold"),
     "lyapunov": ("1/s", "largest Lyapunov exponent of the NS motion"),
@@ -391,10 +565,10 @@ VARIABLE_ATTRS = {
 
 
 def _assemble(method, results, tasks_meta, ratios, second, second_name, params, parameter,
-              attrs):
+              attrs, floats=None):
     import xarray as xr
     other = "branch" if method == "hbm" else "sweep"
-    floats = HBM_FLOATS if method == "hbm" else NS_FLOATS
+    floats = floats or (HBM_FLOATS if method == "hbm" else NS_FLOATS)
     n_r, n_g = ratios.size, second.size
     if method == "hbm":
         nb = max([r.value["regime"].shape[1] for r in results if r.value is not None] + [1])
@@ -458,18 +632,22 @@ def _assemble(method, results, tasks_meta, ratios, second, second_name, params, 
 
 
 def rattle_map(params, wbar=(0.80, 1.05, 101), parameter="T_Du", ratios=(0.5, 2.0, 40),
-               method="hbm", parameter2=None, ratios2=None, client=None, n_workers=None,
+               method="auto", parameter2=None, ratios2=None, client=None, n_workers=None,
                cache=None, progress=True, path=None, nmax=6, eta=2, verify=True,
-               on_result=None, **options):
+               on_result=None, stability="floquet", **options):
     """A rattle map of ``params`` (module docstring) as an :class:`xarray.Dataset`.
 
     ``wbar``: the frequency grid, ``(lo, hi, n)`` or values - or one w_bar for a
     two-parameter map; ``parameter`` and ``ratios`` (``(lo, hi, m)`` or values): the
     parameter and its ratios to the nominal (Case IV) value; ``parameter2``/``ratios2``:
     the second parameter of a two-parameter map at the fixed ``wbar`` (its grid must
-    bracket 1 for the HBM). ``method``: "hbm" or "ns". ``nmax``/``eta`` the harmonics (N_max
+    bracket 1 for the HBM). ``method``: "auto" (the default: HBM everywhere, then NS in
+    the cells where no HBM solution is a motion, :func:`auto_frequency_task`; a map over
+    w_bar only), "hbm" or "ns". ``nmax``/``eta`` the harmonics (N_max
     the highest harmonic of w, docs/model.md section 12), ``verify`` the return check of
-    every HBM solution. ``options``: the tracer's (HBM; e.g. ``trace_stability``) or the
+    every HBM solution, ``stability`` the verdict of every HBM solution
+    (:mod:`geardyn.engine.stability`: ``"floquet"``, the default, or ``"hill"``, the
+    paper's method). ``options``: the tracer's (HBM; e.g. ``trace_stability``) or the
     steady-state detection's (NS). ``client``/``n_workers``: where the tasks run
     (:func:`geardyn.driveline.cluster.run_tasks`); ``cache``: a
     :class:`geardyn.pipeline.files.Cache` (resume after an interrupt); ``path``: also
@@ -479,6 +657,9 @@ def rattle_map(params, wbar=(0.80, 1.05, 101), parameter="T_Du", ratios=(0.5, 2.
         raise TypeError("params: expected geardyn.Parameters (see geardyn.paper_parameters())")
     if method not in METHODS:
         raise ValueError(f"method: must be one of {METHODS}, got {method!r}")
+    verdict = _stability.choose(stability)
+    if verdict is None:
+        raise ValueError("stability: a map needs a verdict ('floquet' or 'hill'), got False")
     _check_parameter("parameter", parameter)
     r = grid(ratios, "ratios")
     two = parameter2 is not None
@@ -492,6 +673,9 @@ def rattle_map(params, wbar=(0.80, 1.05, 101), parameter="T_Du", ratios=(0.5, 2.
         if np.size(wbar) != 1 or not (np.isfinite(w0) and w0 > 0):
             raise ValueError(f"wbar: a two-parameter map needs one positive w_bar, got {wbar!r}")
         second, second_name = grid(ratios2, "ratios2"), "ratio2"
+        if method == "auto":
+            raise ValueError("method: 'auto' maps a parameter against w_bar; a "
+                             "two-parameter map takes 'hbm' or 'ns'")
         if method == "hbm" and not second[0] <= 1.0 <= second[-1]:
             raise ValueError("ratios2: the HBM two-parameter map starts from the nominal "
                              f"solutions, so the grid must bracket 1, got {second[0]}..{second[-1]}")
@@ -500,15 +684,21 @@ def rattle_map(params, wbar=(0.80, 1.05, 101), parameter="T_Du", ratios=(0.5, 2.
             raise ValueError("ratios2: given without parameter2")
         second, second_name = grid(wbar, "wbar"), "wbar"
     base = dict(params=params, parameter=parameter)
-    if method == "hbm":
+    if method == "auto":
+        fn = auto_frequency_task
+        tasks = [dict(base, ratio=float(x), wbar=second, nmax=nmax, eta=eta,
+                      stability=verdict.name, **options) for x in r]
+        meta = [(i, 0) for i in range(r.size)]
+    elif method == "hbm":
         if two:
             fn = parameter_task
             tasks = [dict(base, ratio=float(x), parameter2=parameter2, ratios2=second,
-                          wbar=w0, nmax=nmax, eta=eta, verify=verify, **options) for x in r]
+                          wbar=w0, nmax=nmax, eta=eta, verify=verify,
+                          stability=verdict.name, **options) for x in r]
         else:
             fn = frequency_task
             tasks = [dict(base, ratio=float(x), wbar=second, nmax=nmax, eta=eta,
-                          verify=verify, **options) for x in r]
+                          verify=verify, stability=verdict.name, **options) for x in r]
         meta = [(i, 0) for i in range(r.size)]
     else:
         fn = ns_parameter_task if two else ns_frequency_task
@@ -525,9 +715,10 @@ def rattle_map(params, wbar=(0.80, 1.05, 101), parameter="T_Du", ratios=(0.5, 2.
                         progress=progress, on_result=on_result,
                         desc=f"rattle map {parameter}" + (f" x {parameter2}" if two else "")
                         + f" ({method})")
-    from .. import __version__
+    from .._version import __version__
     attrs = dict(parameter=parameter, nominal=nominal_value(params, parameter),
                  method=method, nmax=int(nmax), eta=int(eta), verify=int(bool(verify)),
+                 stability=verdict.name if method != "ns" else "",
                  orbit_threshold=ORBIT_RESIDUAL, b=float(params.b),
                  wall_seconds=time.perf_counter() - t0, geardyn_version=__version__,
                  settings=json.dumps(_jsonable(dict(options=options,
@@ -536,7 +727,11 @@ def rattle_map(params, wbar=(0.80, 1.05, 101), parameter="T_Du", ratios=(0.5, 2.
     if two:
         attrs.update(parameter2=parameter2, nominal2=nominal_value(params, parameter2),
                      wbar=w0)
-    ds = _assemble(method, results, meta, r, second, second_name, params, parameter, attrs)
+    if method == "auto":
+        ds = _assemble_auto(results, r, second, params, parameter, attrs)
+    else:
+        ds = _assemble(method, results, meta, r, second, second_name, params, parameter,
+                       attrs)
     if path is not None:
         save_map(ds, path)
     return ds
@@ -587,24 +782,30 @@ def map_thresholds(ds, side, stable_only=False):
     the midpoint between the last grid ratio where the condition fails and the next one
     (uncertainty half a grid step), the first ratio of that side when it holds everywhere
     ("whole range"), NaN when it fails at the end ("never"). ``stable_only``: over the
-    stable HBM solutions only. Returns a pandas DataFrame (one row per w_bar)."""
+    stable HBM solutions only. An auto map reads its cells' answers (``map_regime``,
+    ``coexistence``: the motions, HBM or NS). Returns a pandas DataFrame (one row per
+    w_bar)."""
     import pandas as pd
     if side not in ("above", "below"):
         raise ValueError(f"side: must be 'above' or 'below', got {side!r}")
     second = "wbar" if "wbar" in ds.dims else "ratio2"
     method = ds.attrs.get("method", "hbm")
     other = "branch" if method == "hbm" else "sweep"
-    reg = ds["regime"].transpose("ratio", second, other).values
-    present = reg != ""
-    if method == "hbm" and stable_only:
-        present &= ds["stable"].transpose("ratio", second, other).values == 1.0
-    impact = np.any(present & (reg != "none"), axis=2)
-    if method == "hbm":
-        n = np.sum(present, axis=2)
-        single = n == 1
+    if method == "auto":
+        cell = ds["map_regime"].transpose("ratio", second).values
+        impact = np.isin(cell, ("single", "double"))
+        single = (ds["coexistence"].transpose("ratio", second).values == 0) & (cell != "")
     else:
-        single = ds["coexistence"].transpose("ratio", second).values == 0
-        single &= np.sum(present, axis=2) >= 1
+        reg = ds["regime"].transpose("ratio", second, other).values
+        present = reg != ""
+        if method == "hbm" and stable_only:
+            present &= ds["stable"].transpose("ratio", second, other).values == 1.0
+        impact = np.any(present & (reg != "none"), axis=2)
+        if method == "hbm":
+            single = np.sum(present, axis=2) == 1
+        else:
+            single = ds["coexistence"].transpose("ratio", second).values == 0
+            single &= np.sum(present, axis=2) >= 1
     r = ds["ratio"].values
     half = 0.5 * np.min(np.diff(r)) if r.size > 1 else np.nan
     rows = []

@@ -1,4 +1,4 @@
-"""Periodic orbits of the driveline by shooting continuation (issue #13, items 1-3).
+"""Periodic orbits of the driveline by shooting continuation.
 
 :func:`orbit_response` follows the periodic orbits of the paper's driveline (the gauged
 5-coordinate :class:`~geardyn.engine.system.System` of :class:`~geardyn.Driveline`) over the
@@ -45,6 +45,14 @@ start strictly inside the range is followed both ways. ``period`` (default 1): t
 period multiple of the start orbit; ``start_tol`` / ``start_max_iter``: the integration
 tolerance and Newton iterations of that refinement (default 1e-10, 30). A start that does
 not converge is reported (an empty table with ``attrs["stop_reasons"]``), never used.
+A frequency response also starts from the impacting HBM solutions
+(``impacting_starts=True``, the default when no ``y0`` is given): the trace from the
+range's end stays on the quiet family, while the impacting period-1 family near w_bar 0.9
+(double-sided, multiplier ~ -1.7) is reached from neither end. One start per run of
+impacting HBM solutions (N_max = 6, eta = 2, Floquet's verdict), at the solution nearest
+the run's middle, refined by Newton-shooting and traced both ways for
+``impacting_points`` points (default ``max_points``); each start, and where its trace
+stopped, is in ``attrs["impacting_starts"]``.
 
 Numbers of this model (Case IV, zeta = 0.013; ``benchmarks/bench_orbits.py``; the
 engine's module docstring has the conditioning, single shooting chosen). The double-sided
@@ -75,7 +83,8 @@ from geardyn.engine.starts import linear_start
 MAP_OPTIONS = dict(tol=1e-11, tangent_tol=1e-8, fd_step=1e-5, method="DP5")
 DRIVELINE_DEFAULTS = dict(ds=0.01, locate_tol=1e-8, max_points=600, max_branches=16,
                           max_period=16, cascade_spacing=1e-6)
-START_OPTIONS = ("y0", "start", "period", "start_tol", "start_max_iter")
+START_OPTIONS = ("y0", "start", "period", "start_tol", "start_max_iter", "impacting_starts",
+                 "impacting_points")
 COLUMNS = ("d4_max", "d4_mean", "d4_min", "regime", "stable", "max_multiplier",
            "multipliers", "period", "bifurcation", "branch", "parent", "located",
            "newton_iterations", "residual", "cond_newton", "cond_bordered", "state")
@@ -253,11 +262,21 @@ def orbit_response(params: Parameters, wbar_start: float, wbar_end: float,
     lam_error_bound, d4 stats, switched/child), ``cascades`` (PD w_bar per period, measured
     Feigenbaum ratios), ``branches`` (period, parent, points, stop reason), ``stop_reasons``,
     ``completed``, ``seconds``, ``conditioning``, ``evaluations``, ``family`` (the engine's
-    :class:`~geardyn.engine.orbits.OrbitFamily`), ``settings``.
+    :class:`~geardyn.engine.orbits.OrbitFamily`), ``settings``, ``impacting_starts`` (each
+    start taken from an impacting HBM solution: w_bar, its delta_4, whether traced, the
+    branch and the stop reasons, or why not; module docstring).
     """
     t0 = time.perf_counter()
     if not isinstance(params, Parameters):
         raise TypeError("params: expected geardyn.Parameters (see geardyn.paper_parameters())")
+    if "impacting_starts" in options and not isinstance(options["impacting_starts"],
+                                                        (bool, np.bool_)):
+        raise ValueError(f"impacting_starts: must be True or False, got "
+                         f"{options['impacting_starts']!r}")
+    if "impacting_points" in options:
+        v = options["impacting_points"]
+        if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 0:
+            raise ValueError(f"impacting_points: must be an integer >= 0, got {v!r}")
     lo_hi = (_check_value("wbar_start", wbar_start), _check_value("wbar_end", wbar_end))
     if lo_hi[0] == lo_hi[1]:
         raise ValueError("wbar_end: must differ from wbar_start")
@@ -270,6 +289,7 @@ def orbit_response(params: Parameters, wbar_start: float, wbar_end: float,
     dl = Driveline(params)
     system = dl.system()
     settings = dict(wbar_start=float(wbar_start), wbar_end=float(wbar_end), start=start,
+                    impacting_starts=bool(st.get("impacting_starts", True)) and "y0" not in st,
                     map=mo, options={k: v for k, v in eng.items() if k != "progress"},
                     params=params.as_dict())
     extra = dict(settings=settings, b=float(params.b))
@@ -282,8 +302,91 @@ def orbit_response(params: Parameters, wbar_start: float, wbar_end: float,
     end = lo_hi[1] if start != lo_hi[1] else lo_hi[0]
     fam = orbits.continue_orbits(M, y_start, start, end, period=period, lam_range=(lo, hi),
                                  **eng)
+    starts = []
+    if st.get("impacting_starts", True) and "y0" not in st:
+        fam, starts = _impacting_families(params, system, M, fam, lo, hi, eng,
+                                          st.get("impacting_points", eng["max_points"]))
+    extra["impacting_starts"] = starts
     df = _table(fam, params.b, "wbar")
     return _finish(df, fam, "wbar", None, t0, extra)
+
+
+def _impacting_families(params, system, M, fam, lo, hi, eng, points):
+    """The impacting period-1 families of the response that the trace from the range's end
+    did not reach: one start per run of impacting HBM solutions (N_max = 6, eta = 2, over
+    [lo, hi]), at the solution nearest the run's middle, refined by Newton-shooting; each
+    traced both ways for ``points`` points (the folds and doublings of an impacting branch
+    lie 1e-4 apart: it goes as far as that budget lets it, its stop reason says where it
+    stopped). A start whose orbit the traced branches already hold is skipped. Returns the
+    merged family and a record of every start."""
+    from .response import hbm_response
+    points = int(points)
+    if points < 2:
+        return fam, []
+    # the HBM branch over the paper's range at least: a narrow range traced on its own
+    # would stay on the branch it starts on and miss the impacting part across the folds
+    hb = hbm_response(params, min(lo, 0.8), max(hi, 1.05), nmax=6, eta=2,
+                      stability="floquet", verify=False, measures=False)
+    br = hb.attrs["branch"]
+    lam = np.asarray(br.lam)
+    imp = ((hb["regime"] != "none").to_numpy()) & (lam >= lo) & (lam <= hi)
+    out, branches, events, cascades = [], list(fam.branches), list(fam.events), \
+        list(fam.cascades)
+    i = 0
+    while i < imp.size:
+        if not imp[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < imp.size and imp[j + 1]:
+            j += 1
+        k = (i + j) // 2
+        i = j + 1
+        wbar = float(br.lam[k])
+        rec = dict(wbar=wbar, d4_max=float(hb["d4_max"].iloc[k]),
+                   d4_min=float(hb["d4_min"].iloc[k]), regime=str(hb["regime"].iloc[k]))
+        po = shooting.periodic_orbit(system, wbar * system.omega_ref, br.state(k), tol=1e-10,
+                                     max_iter=30, max_relax=2)
+        if not po.converged:
+            out.append(dict(rec, traced=False, reason=f"no orbit from the HBM state: "
+                                                      f"{po.message}"))
+            continue
+        if _held(branches, po.y0, wbar, M):
+            out.append(dict(rec, traced=False, reason="its orbit lies on a traced branch"))
+            continue
+        end = hi if wbar < hi else lo
+        sub = orbits.continue_orbits(M, po.y0, wbar, end, period=1, lam_range=(lo, hi),
+                                     both_ways=True, **dict(eng, max_points=points))
+        off = len(branches)
+        for b in sub.branches:
+            branches.append(dataclasses.replace(b, id=b.id + off, parent=None if b.parent is None
+                                                else b.parent + off))
+        for ev in sub.events:
+            events.append(dict(ev, branch=ev["branch"] + off,
+                               **({"child": ev["child"] + off} if isinstance(ev.get("child"), int)
+                                  else {})))
+        cascades += sub.cascades
+        out.append(dict(rec, traced=True, branch=off, points=len(sub.branches[0]),
+                        reason=sub.stop_reason))
+    merged = orbits.OrbitFamily(branches, events, cascades, fam.lam_range,
+                                all(b.completed for b in branches), fam.seconds,
+                                fam.evaluations, fam.lam_name,
+                                "; ".join(f"branch {b.id} (period {b.period}): {b.stop_reason}"
+                                          for b in branches))
+    return merged, out
+
+
+def _held(branches, y, wbar, M, tol=1e-6):
+    """A traced period-1 branch holds the orbit y at wbar (a point within 1e-4 of wbar
+    whose scaled state is within ``tol`` x 100)."""
+    s = np.asarray(M.scale(wbar), float)
+    for b in branches:
+        if b.period != 1:
+            continue
+        for q in b.points:
+            if abs(q.lam - wbar) < 1e-4 and np.sqrt(np.mean(((q.y - y) / s) ** 2)) < 100 * tol:
+                return True
+    return False
 
 
 def orbit_bifurcation(params: Parameters, parameter: str, ratio_start: float,

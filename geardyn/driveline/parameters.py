@@ -180,6 +180,8 @@ def paper_parameters(case: str = "IV", zeta: float = 0.013, **overrides) -> Para
     paper's baseline 0.02 is used by Fig. 6. Any field of :class:`Parameters` can be
     overridden by name (``T_Di, T_Do, T_Du, T_DVE2, I_f, I_ou, b, T_p, ...``); ``k_C4``
     sets the last clutch stage. Unless ``T_DVE2`` is given it closes the load balance.
+    The bookkeeping fields ``T_DVE2_given`` and ``T_DVE2_table`` are derived (from whether
+    ``T_DVE2`` is given, and from ``case``) and refused as overrides, saying so.
     """
     raw = _table_values(case)
     raw["zeta"] = zeta
@@ -237,6 +239,17 @@ def _orders(value) -> tuple:
     return tuple(out)
 
 
+# bookkeeping fields of Parameters that follow from other inputs: not overrides
+DERIVED = {
+    "T_DVE2_given": "cannot be set, it is derived (True exactly when T_DVE2 is given): give "
+                    "T_DVE2 (N m) to set the vehicle drag explicitly, or leave T_DVE2 out to "
+                    "have it close the load balance (docs/model.md, section 10)",
+    "T_DVE2_table": "cannot be set, it is derived (the Table 4 value of T_DVE2 for the drag "
+                    "case): give T_DVE2 (N m) to set the vehicle drag explicitly, or choose the "
+                    "case with paper_parameters(case=...)",
+}
+
+
 def _build(raw: dict, changes: dict) -> Parameters:
     names = {f.name for f in dataclasses.fields(Parameters)}
     raw = dict(raw)
@@ -251,10 +264,13 @@ def _build(raw: dict, changes: dict) -> Parameters:
         elif key == "case":
             raise ValueError("case: the drag case cannot be overridden (it would relabel the "
                              "loads without changing them); use paper_parameters(case=...)")
-        elif key in names and key not in ("T_DVE2_given", "T_DVE2_table"):
+        elif key in DERIVED:
+            raise ValueError(f"{key}: {DERIVED[key]}")
+        elif key in names:
             raw[key] = tuple(value) if isinstance(value, list) else value
         else:
-            raise ValueError(f"{key}: unknown parameter name (known: {sorted(names | set(_ALIASES))})")
+            settable = (names - set(DERIVED) - {"case"}) | set(_ALIASES)
+            raise ValueError(f"{key}: unknown parameter name (known: {sorted(settable)})")
     for key in STAGE_FIELDS:
         raw[key] = _sequence(key, raw[key])
     raw["engine_orders"] = _orders(raw.get("engine_orders", ()))

@@ -3,7 +3,9 @@
 HBM (frequency domain). :func:`hbm_response` traces the HBM branch
 (:mod:`geardyn.engine.continuation`) of the paper's driveline over w_bar and tabulates
 what the paper plots, max / mean / min of delta_4 (mm), with the impact regime
-(:mod:`geardyn.driveline.measures`) and Hill stability of every point.
+(:mod:`geardyn.driveline.measures`) and the stability of every point by the chosen
+verdict (:mod:`geardyn.engine.stability`: Floquet's by default, Hill's for the paper's
+method), with the one-period return check that tells whether the point is a motion.
 :func:`hbm_sweep` reconstructs a slow up- or down-sweep from that branch: it follows the
 branch in the sweep direction while it is stable; where the branch folds back or loses
 stability it jumps, at the same w_bar, to the next stable part of the branch that runs on
@@ -42,6 +44,7 @@ import pandas as pd
 
 from ..engine import lyapunov as lyap
 from ..engine import rk
+from ..engine import stability as _stability
 from ..engine.continuation import TraceOptions, solve_and_continue, trace_options
 from ..engine.forces import KIND_GEAR
 from ..engine.shooting import ORBIT_RESIDUAL, TANGENT_FACTOR, nearest_orbit, return_residual
@@ -53,8 +56,8 @@ from .measures import classify_regime
 from .model import Driveline
 from .parameters import Parameters
 
-COLUMNS = ("wbar", "d4_max", "d4_mean", "d4_min", "regime", "stable", "newton_iterations",
-           "fold", "bifurcation") + _impacts.COLUMNS
+COLUMNS = ("wbar", "d4_max", "d4_mean", "d4_min", "regime", "stable", "mu_max",
+           "newton_iterations", "fold", "bifurcation") + _impacts.COLUMNS
 
 
 # ---------------------------------------------------------------- argument checks
@@ -133,7 +136,7 @@ def check_trace_options(options: dict, extra=_HBM_KEYWORDS) -> None:
     if "symmetry" in options:
         check_flag("symmetry", options["symmetry"])
     if "stability" in options:
-        check_flag("stability", options["stability"])
+        _stability.choose(options["stability"])
     if "quadrature" in options and options["quadrature"] not in ("cell", "point"):
         raise ValueError(f"quadrature: must be 'cell' or 'point', got {options['quadrature']!r}")
     if options.get("X0") is not None:
@@ -175,6 +178,7 @@ def branch_table(br, b, param_col="wbar", n_samples=1024, measures=True):
         "d4_max": st[:, 0], "d4_mean": st[:, 1], "d4_min": st[:, 2],
         "regime": [classify_regime(v * 1e-3, b) for v in st[:, 2]],
         "stable": [bool(v) if v is not None else None for v in br.stable],
+        "mu_max": [_mu_max(br, i) for i in range(len(br))],
         "newton_iterations": np.asarray(br.iterations, int),
         "fold": np.asarray(br.fold, bool) if br.fold else np.zeros(len(br), bool),
         "bifurcation": list(br.bifurcation) if br.bifurcation else [""] * len(br),
@@ -184,18 +188,28 @@ def branch_table(br, b, param_col="wbar", n_samples=1024, measures=True):
     for k in _impacts.COLUMNS:
         df[k] = m[k]
     df.attrs["branch"] = br
+    df.attrs["stability"] = br.verdict.name if br.verdict is not None else ""
     df.attrs["completed"] = br.completed
     df.attrs["stop_reason"] = br.stop_reason
     df.attrs["seconds"] = br.seconds
     return df
 
 
-def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability=True,
-                 verify=False, measures=True, **options):
+def _mu_max(br, i):
+    """The largest Floquet multiplier modulus of point i (NaN without stability)."""
+    ex = br.exponents[i] if i < len(br.exponents) else None
+    if ex is None:
+        return np.nan
+    return float(np.max(np.abs(_stability.Verdict.multipliers(ex, br.w[i], br.basis.eta))))
+
+
+def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability="floquet",
+                 verify=True, measures=True, **options):
     """HBM branch of the driveline from w_bar_start to w_bar_end: DataFrame (branch order).
 
-    Columns ``wbar, d4_max, d4_mean, d4_min`` (mm), ``regime``, ``stable``,
-    ``newton_iterations``, ``fold``, ``bifurcation`` ("pd", "bp", "ns" or ""), and the
+    Columns ``wbar, d4_max, d4_mean, d4_min`` (mm), ``regime``, ``stable`` (the verdict
+    ``stability``), ``mu_max`` (its largest multiplier modulus), ``newton_iterations``,
+    ``fold``, ``bifurcation`` ("pd", "bp", "ns" or ""), and the
     impact and energy measures of every point (:mod:`geardyn.driveline.impacts`:
     ``impacts_drive, impacts_coast`` per period, ``impact_energy`` J per period,
     ``rattle_power`` W, ``impact_speed_max`` m/s, ``energy_input``,
@@ -205,13 +219,21 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
     False, with ``df.attrs["stop_reason"]``, if the range was not covered (every attr:
     docs/architecture.md, "DataFrame attrs").
 
-    ``verify=True`` adds ``return_residual``: at every point the shooting check
+    ``stability``: ``"floquet"`` (the default; True means it too) - the multipliers of the
+    HBM solution's linearisation, converged in time (:mod:`geardyn.engine.floquet`) - or
+    ``"hill"``, the paper's method (Hill's truncated problem, :mod:`geardyn.engine.hill`),
+    or False; :mod:`geardyn.engine.stability` says why Floquet's is the default: where the
+    gear impacts Hill calls stable solutions whose linearisation is strongly unstable.
+
+    ``verify=True`` (the default) adds ``return_residual``: at every point the shooting check
     :func:`geardyn.engine.shooting.return_residual` (one base period integrated by
     geardyn.engine.rk from the HBM state; a few ms per point), and ``orbit``: False where
     it exceeds :data:`geardyn.engine.shooting.ORBIT_RESIDUAL` (0.03; its calibration is in
-    its docstring and docs/model.md, section 19). Hill's ``stable`` is a statement about
-    the truncated HBM system: a point that is not an orbit of the equations is no motion,
-    stable or not. ``verify="nearest"`` also runs Newton-shooting from every point
+    its docstring and docs/model.md, section 19), and ``motion_ok``: an orbit and stable -
+    the points that are motions. ``stable`` is a statement about the HBM solution's
+    linearisation: a point that is not an orbit of the equations is no motion, stable or
+    not. ``verify=False`` skips the check (its columns are then not added).
+    ``verify="nearest"`` also runs Newton-shooting from every point
     (:func:`geardyn.engine.shooting.nearest_orbit`; ~0.1-1 s per point): ``orbit_distance``
     (mm), the largest difference in delta_4 max/mean/min between the point and the true
     orbit it converges to (NaN where none is found).
@@ -222,7 +244,7 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
     if wbar_start == wbar_end:
         raise ValueError(f"wbar_end: must differ from wbar_start ({wbar_start!r})")
     nmax, eta = check_integer("nmax", nmax), check_integer("eta", eta)
-    stability = check_flag("stability", stability)
+    stability = _stability.choose(stability)
     if isinstance(verify, np.bool_):
         verify = bool(verify)
     if not (isinstance(verify, bool) or (isinstance(verify, str) and verify == "nearest")):
@@ -236,7 +258,7 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
     if verify:
         check_orbits(df, nearest=verify == "nearest")
     df.attrs["settings"] = dict(nmax=nmax, eta=eta, wbar_start=wbar_start, wbar_end=wbar_end,
-                                verify=verify,
+                                verify=verify, stability=stability.name if stability else False,
                                 params=params.as_dict(), **{k: v for k, v in options.items()
                                                             if k != "progress"})
     return df
@@ -249,6 +271,7 @@ def check_orbits(df, nearest=False):
     br = df.attrs["branch"]
     df["return_residual"] = [return_residual(br, i) for i in range(len(br))]
     df["orbit"] = df["return_residual"] <= ORBIT_RESIDUAL
+    df["motion_ok"] = df["orbit"] & (df["stable"] == True)  # noqa: E712 (None: not computed)
     if nearest:
         df["orbit_distance"] = [1e3 * nearest_orbit(br, i, "d4")[1] for i in range(len(br))]
     return df
@@ -311,11 +334,17 @@ def hbm_sweep(params, wbar_start=0.8, wbar_end=1.05, direction="up", nmax=6, eta
     lo, hi = sorted((wbar_start, wbar_end))
     start, end = (lo, hi) if direction == "up" else (hi, lo)
     if response is None:
-        response = hbm_response(params, start, end, nmax=nmax, eta=eta, stability=True,
-                                **options)
+        options.setdefault("stability", "floquet")
+        if not _stability.choose(options["stability"]):
+            raise ValueError("stability: a sweep needs a stability verdict at every point, "
+                             "got False")
+        response = hbm_response(params, start, end, nmax=nmax, eta=eta, **options)
     df = response
+    if not len(df):
+        raise ValueError(f"wbar_start, wbar_end: the HBM branch of the sweep has no point "
+                         f"({df.attrs.get('stop_reason', 'no reason given')})")
     if df["stable"].isna().any():
-        raise ValueError("response: a sweep needs Hill stability at every point")
+        raise ValueError("response: a sweep needs the stability of every point")
     sgn = 1.0 if direction == "up" else -1.0
     idx, jumps = sweep_path(df["wbar"].to_numpy(), df["stable"].to_numpy(bool), sgn)
     out = df.iloc[idx].reset_index(drop=True).copy()
@@ -548,7 +577,68 @@ def _gear_backlash(system):
 
 
 # -------------------------------------------------------------------- sweeps
-def simulate_sweep(params, wbar, direction="up", x0=None, progress=True, **options):
+CI_BATCH = 10          # periods per batch of the batch-means confidence interval
+
+
+def _batch_interval(values):
+    """(mean, half-width of its 95 % interval) of batch means ``values`` (Student's t)."""
+    import scipy.stats
+    v = np.asarray(values, float)
+    if v.size < 2:
+        return float(np.mean(v)) if v.size else np.nan, np.inf
+    return float(v.mean()), float(scipy.stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1)
+                                  / np.sqrt(v.size))
+
+
+def _with_interval(it, w, res, row, b, system, rel, max_periods, rows_c):
+    """Extend an irregular motion (``res`` of :func:`settle` did not find a periodic orbit)
+    until the 95 % batch-means interval of its rattle power is within ``rel`` of the mean,
+    or ``max_periods`` recorded periods: the impact and energy columns of ``row`` become
+    the means over every recorded period, with ``rattle_power_hw`` /
+    ``impact_energy_hw`` the half-widths and ``ci_periods`` the periods they cover.
+    Returns the state and step at the end (the sweep continues from there)."""
+    spp = (res.samples.shape[0] - 1) // max(len(res.stats), 1)
+    T = 2 * np.pi / w
+    t_eval = np.arange(spp + 1) * (T / spp)
+    t_eval[-1] = T
+    n0 = (len(res.stats) // CI_BATCH) * CI_BATCH
+    s0 = res.samples[res.samples.shape[0] - 1 - n0 * spp:]
+    batches = []
+
+    def add(samples):
+        batches.append(_impacts.ns_measures(system, w, samples, CI_BATCH, b))
+
+    for j in range(n0 // CI_BATCH):
+        add(s0[j * CI_BATCH * spp:(j + 1) * CI_BATCH * spp + 1])
+    y, h = res.y, res.h
+    while True:
+        mean, hw = _batch_interval([m["rattle_power"] for m in batches])
+        done = (np.isfinite(hw) and hw <= rel * abs(mean)) or mean == 0.0
+        if done or len(batches) * CI_BATCH >= max_periods:
+            break
+        chunk = []
+        for _ in range(CI_BATCH):
+            r = it.run(w, 0.0, T, y, h=h, out_rows=rows_c, t_eval=t_eval)
+            if not r.success:
+                row["message"] = f"{row['message']}; interval stopped: {r.message}"
+                break
+            y, h = r.y[:y.size].copy(), r.h
+            chunk.append(r.y_eval if not chunk else r.y_eval[1:])
+        else:
+            add(np.concatenate(chunk))
+            continue
+        break
+    for k in _impacts.COLUMNS:
+        row[k] = float(np.mean([m[k] for m in batches])) if batches else np.nan
+    row["rattle_power_hw"] = hw
+    row["impact_energy_hw"] = _batch_interval([m["impact_energy"] for m in batches])[1]
+    row["ci_periods"] = len(batches) * CI_BATCH
+    row["state"] = np.asarray(y, float).copy()
+    return y, h
+
+
+def simulate_sweep(params, wbar, direction="up", x0=None, progress=True, interval=None,
+                   max_interval_periods=1000, **options):
     """NS frequency sweep: one row per frequency (see module docstring).
 
     ``wbar``: the frequencies (w/omega_ref), visited in increasing order for
@@ -571,6 +661,13 @@ def simulate_sweep(params, wbar, direction="up", x0=None, progress=True, **optio
     (:mod:`geardyn.driveline.impacts`, from the integration's dense output on
     ``dense_samples`` = :data:`~geardyn.driveline.impacts.IMPACT_SAMPLES` per period, an
     option like the others; 0 switches them off, NaN).
+    ``interval`` (e.g. 0.05): a motion that does not settle on a periodic orbit (chaotic
+    rattle) is integrated on until the 95 % batch-means confidence interval of its rattle
+    power (batches of :data:`CI_BATCH` periods) is within ``interval`` x its mean, or
+    ``max_interval_periods`` recorded periods (then the interval says how far it got):
+    columns ``rattle_power_hw``, ``impact_energy_hw`` (half-widths; 0 for a periodic
+    motion, whose recorded periods repeat exactly) and ``ci_periods``; the impact and
+    energy columns are then the means over those periods.
     ``df.attrs``: ``final_state`` (list), ``direction``,
     ``options`` (docs/architecture.md, "DataFrame attrs").
     """
@@ -588,7 +685,15 @@ def simulate_sweep(params, wbar, direction="up", x0=None, progress=True, **optio
     wb = np.sort(wb) if direction == "up" else np.sort(wb)[::-1]
     check_flag("progress", progress)
     check_x0(x0)
+    if interval is not None:
+        interval = check_number("interval", interval, positive=True)
+        max_interval_periods = check_integer("max_interval_periods", max_interval_periods,
+                                             2 * CI_BATCH)
+        if b is None:
+            raise ValueError("interval: needs the gear on output d4 (the rattle power)")
     opt = check_steady_options(_with_dense(options, b))
+    if interval is not None and not opt.dense_samples:
+        raise ValueError("interval: needs dense_samples > 0 (the impact measures)")
     it = rk.Integrator(system, tol=opt.tol, tangent_factor=TANGENT_FACTOR)
     rows_c = it.output_rows(["d4"])
     d4s = _d4_scale(system)
@@ -604,8 +709,16 @@ def simulate_sweep(params, wbar, direction="up", x0=None, progress=True, **optio
             t0 = time.perf_counter()
             w = wbar_i * system.omega_ref
             res = settle(it, w, y, h, opt, rows_c, d4s)
-            rows.append(_row(float(wbar_i), res, b, time.perf_counter() - t0, system))
+            row = _row(float(wbar_i), res, b, 0.0, system)
             y, h = res.y, res.h
+            if interval is not None:
+                row.update(rattle_power_hw=0.0, impact_energy_hw=0.0,
+                           ci_periods=len(res.stats))
+                if not res.converged and res.samples is not None:
+                    y, h = _with_interval(it, w, res, row, b, system, interval,
+                                          max_interval_periods, rows_c)
+            row["seconds"] = time.perf_counter() - t0
+            rows.append(row)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(wbar=f"{wbar_i:.4f}", regime=rows[-1]["regime"])

@@ -3,7 +3,9 @@
 ``forces`` (force-law kernels and their registry), ``system`` (M, C, K + elements),
 ``lapack`` (the LAPACK bindings of the kernels), ``hbm`` (harmonic basis, AFT residual),
 ``newton`` (Newton, compiled HBM Newton, the fixed-frequency solve, the tangent),
-``hill`` (Floquet exponents), ``continuation`` (tracer, options, Branch), ``starts``
+``hill`` (Hill's Floquet exponents), ``floquet`` (the converged time-domain multipliers of an
+HBM solution's linearisation), ``stability`` (the one seam choosing between them),
+``continuation`` (tracer, options, Branch), ``starts``
 (static equilibrium, linear guesses), ``rk`` (Runge-Kutta), ``steady`` (steady-state
 detection), ``shooting`` (monodromy, periodic orbits, the HBM return check), ``curves``
 (solution curves in a parameter, folds).

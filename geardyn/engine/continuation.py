@@ -22,8 +22,9 @@ right step settings by hand. The orientation is constant along a branch, through
 on the other leg of a fold tighter than itself flips it (the N_max = 24 branch has folds
 that turn through 2 rad within 1e-4 of arclength), and is retried shorter. A flip is
 accepted at the smallest step only (a simple branch point flips it too). A fold is
-flagged where the lam-component of the tangent changes sign. Hill stability
-(geardyn.engine.hill) is computed at every point when ``stability=True``; period-doubling
+flagged where the lam-component of the tangent changes sign. The stability of every
+point is the verdict chosen by ``stability`` (:mod:`geardyn.engine.stability`:
+``"floquet"``, the default for True, or ``"hill"``; False for none); period-doubling
 (a real multiplier crossing -1), branch points (+1 without a fold) and Neimark-Sacker
 crossings are flagged from it.
 
@@ -44,7 +45,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from . import hbm, hill
+from . import hbm
+from . import stability as _stability
 from .newton import NEWTON_TOL, hbm_problem, newton, newton_hbm, solve_fixed, tangent
 from .starts import linear_guess
 
@@ -72,6 +74,7 @@ class Branch:
     lam_scale: float = 0.01       # the tracer's scale of lam in the scaled unknowns
     residual_scale: np.ndarray | None = None   # the tracer's residual row scales s_r
     requested: hbm.HarmonicBasis | None = None   # the (nmax, eta) asked for
+    verdict: object = None        # the stability Verdict of ``stable`` (None: not computed)
 
     @property
     def reduced(self) -> bool:
@@ -126,7 +129,8 @@ class TraceOptions:
     every other); ``max_iter`` its iterations per step (4 x at the start); ``target_iter`` the iteration count the step
     control aims at; ``max_angle`` (rad) the largest accepted turn of the tangent per
     step; ``progress`` a callback ``progress(branch)`` after every point; ``hill_workers``
-    threads for the Hill eigenproblems (0: inline); ``max_rewinds`` the levels of the
+    threads for the stability problems (Hill's or Floquet's; 0: inline); ``max_rewinds``
+    the levels of the
     adaptive rewind (module docstring; 0: stop at the first step that fails at ds_min),
     ``rewind_points`` the accepted points after which a level is relaxed again.
     """
@@ -341,6 +345,7 @@ def solve_and_continue(sys, w_start, w_end, nmax, eta=1, nt=None, X0=None, stabi
         X0 = linear_guess(sys, basis, w_start * sys.omega_ref)
     basis, requested, X0 = _choose_basis(basis, X0, sys.n, symmetry)
     br = Branch(sys, basis, requested=requested)
+    stability = _stability.choose(stability)
     br = Tracer(FrequencyProblem(sys, basis), br, opts, stability).run(X0, w_start, w_end)
     if guess and not len(br):
         # the linear response is too far from the nonlinear one at w_start (e.g. a gear
@@ -400,7 +405,7 @@ def continue_parameter(system_of, p_start, p_end, wbar, X0, nmax, eta=1, nt=None
     basis, requested, X0 = _choose_basis(basis, X0, sys0.n, symmetry)
     br = Branch(sys0, basis, requested=requested, param_name=param_name)
     prob = ParameterProblem(system_of, basis, wbar * sys0.omega_ref, p_start)
-    return Tracer(prob, br, opts, stability).run(X0, p_start, p_end)
+    return Tracer(prob, br, opts, _stability.choose(stability)).run(X0, p_start, p_end)
 
 
 def _choose_basis(basis, X0, n, symmetry):
@@ -431,7 +436,9 @@ class Tracer:
     """
 
     def __init__(self, problem, branch: Branch, options: TraceOptions, stability=True):
+        stability = _stability.choose(stability)
         self.prob, self.br, self.opt, self.stability = problem, branch, options, stability
+        branch.verdict = stability
         self.m = problem.m
         self.s = scales(problem.sys0, problem.basis, options.lam_scale)
         self.s_r = None
@@ -449,7 +456,8 @@ class Tracer:
         ``t_start`` (scaled, length m + 1): the direction the first tangent is oriented
         along (default: increasing p towards p_end), e.g. away from a branch point."""
         workers = self.opt.hill_workers
-        self.pool = ThreadPoolExecutor(workers) if self.stability and workers else None
+        self.pool = (ThreadPoolExecutor(workers) if self.stability is not None and workers
+                     else None)
         t0 = time.perf_counter()
         try:
             if self._start(X0, p_start, p_end, t_start):
@@ -660,15 +668,16 @@ class Tracer:
         br.tangent.append(tan.copy())
         br.iterations.append(int(iters))
         self.orient_hist.append(self.orientation)
-        if self.stability and self.pool is not None:
+        v = self.stability
+        if v is not None and self.pool is not None:
             self.pending[len(br) - 1] = self.pool.submit(
-                hill.floquet_exponents, prob.system(p), basis, w, Jf[:, :m], aux[1])
+                v.exponents, prob.system(p), basis, w, br.X[-1], Jf[:, :m], aux[1])
             br.exponents.append(None)
             br.stable.append(None)
-        elif self.stability:
-            ex = hill.floquet_exponents(prob.system(p), basis, w, Jf[:, :m], aux[1])
+        elif v is not None:
+            ex = v.exponents(prob.system(p), basis, w, br.X[-1], Jf[:, :m], aux[1])
             br.exponents.append(ex)
-            br.stable.append(hill.is_stable(ex, w, basis.eta))
+            br.stable.append(v.is_stable(ex, w, basis.eta))
         else:
             br.exponents.append(None)
             br.stable.append(None)
@@ -677,7 +686,7 @@ class Tracer:
         br = self.br
         for i, fut in self.pending.items():
             br.exponents[i] = ex = fut.result()
-            br.stable[i] = hill.is_stable(ex, br.w[i], br.basis.eta)
+            br.stable[i] = self.stability.is_stable(ex, br.w[i], br.basis.eta)
         self.pending = {}
 
     def _scaled_points(self):
@@ -752,7 +761,7 @@ def flag_points(br):
         if not (np.all(np.isfinite(br.exponents[i])) and np.all(np.isfinite(br.exponents[i - 1]))):
             continue                                  # Hill failed at one of them
         w = br.w[j]
-        mu = hill.multipliers(br.exponents[j], w, br.basis.eta)
+        mu = _stability.Verdict.multipliers(br.exponents[j], w, br.basis.eta)
         lead = mu[np.argmax(np.abs(mu))]
         if abs(lead.imag) > 1e-6 * abs(lead):
             br.bifurcation[i] = "ns"

@@ -4,7 +4,8 @@ Generic in the System: ``system_of(p)`` builds the System at the parameter value
 the HBM equations R(X; p) = 0 of :mod:`geardyn.engine.hbm` are continued in p by
 pseudo-arclength (:func:`geardyn.engine.continuation.continue_parameter`), so that
 S-shaped curves are traced through their folds with their unstable middle parts.
-Stability is Hill's (:mod:`geardyn.engine.hill`); every isolated solution is the
+Stability is the verdict of the ``stability`` option (:mod:`geardyn.engine.stability`,
+default Floquet's); every isolated solution is the
 fixed-frequency solve :func:`geardyn.engine.newton.solve_fixed`.
 
 Curves (:func:`parameter_diagram`): from each start not lying on a curve traced already,
@@ -26,7 +27,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from . import hbm, hill
+from . import hbm
+from . import stability as _stability
 from .continuation import continue_parameter
 from .newton import solve_fixed
 
@@ -78,11 +80,13 @@ def output_stats(sys, basis, X, output, scale, n_samples=1024):
     return scale * y.max(), scale * (X[0] @ sys.output(output)), scale * y.min()
 
 
-def is_stable(sys, basis, X, w):
-    """Hill stability of the HBM solution X at w (rad/s): (stable, exponents)."""
+def is_stable(sys, basis, X, w, stability=True):
+    """Stability of the HBM solution X at w (rad/s) by the verdict ``stability``
+    (:func:`geardyn.engine.stability.choose`): (stable, exponents)."""
+    v = _stability.choose(stability)
     R, J, _, aux = hbm.residual(sys, basis, X, w)
-    ex = hill.floquet_exponents(sys, basis, w, J, aux[1])
-    return hill.is_stable(ex, w, basis.eta), ex
+    ex = v.exponents(sys, basis, w, X, J, aux[1])
+    return v.is_stable(ex, w, basis.eta), ex
 
 
 def same(sys, X1, X2, tol=SAME_TOL):
@@ -387,7 +391,8 @@ def parameter_diagram(system_of, starts, p0, p_start, p_end, wbar, nmax=6, eta=2
     lam_scale = options["lam_scale"]
     bases_ = bases(nmax, eta, nt)
     start_info, systems = _refine_starts(system_of, starts, more_starts, p0, lo, hi, wbar,
-                                         bases_, output, scale)
+                                         bases_, output, scale,
+                                         options.get("stability", True))
     curves = _trace_curves(start_info, systems, system_of, lo, hi, wbar, nmax, eta, bases_,
                            max_legs, max_points, param_name, dict(options, nt=nt))
     tables = []
@@ -400,7 +405,8 @@ def parameter_diagram(system_of, starts, p0, p_start, p_end, wbar, nmax=6, eta=2
     return df
 
 
-def _refine_starts(system_of, starts, more_starts, p0, lo, hi, wbar, bases_, output, scale):
+def _refine_starts(system_of, starts, more_starts, p0, lo, hi, wbar, bases_, output, scale,
+                   stability=True):
     """Every start refined by Newton at its p: (start_info, systems by p); duplicates and
     failed starts are noted, not dropped."""
     rbasis, full = bases_
@@ -427,7 +433,7 @@ def _refine_starts(system_of, starts, more_starts, p0, lo, hi, wbar, bases_, out
                  for o in start_info):
             info.update(curve=None, note="duplicate of an earlier start")
         else:
-            st, _ = is_stable(sys_p, basis, Xb, wbar * sys_p.omega_ref)
+            st, _ = is_stable(sys_p, basis, Xb, wbar * sys_p.omega_ref, stability)
             mx, mean, mn = output_stats(sys_p, basis, Xb, output, scale)
             info.update(max=float(mx), mean=float(mean), min=float(mn), stable=bool(st), X=Xf)
         start_info.append(info)

@@ -11,7 +11,7 @@ mesh, :func:`gear_force_mean`: closed form from the law's potential; it reduces 
 **Adding a force law touches this file only**: write its kernel, add one branch to
 :func:`element_forces` (and to :func:`element_force_mean` if it has a closed-form cell
 mean), and register it in :data:`LAWS` with its kind id, name, whether it depends on the
-rate ``v``, its cell width (None: sampled as it is) and its parameter builder.
+rate ``v``, its cell width (None: sampled as it is), its parameter builder and its kinks.
 :func:`geardyn.engine.system.make_system` validates kinds against :data:`LAWS`, and the HBM
 takes the rate dependence and the cell quadrature from it.
 
@@ -229,6 +229,38 @@ def _gear_cell_width(par) -> float:
     return 1.0 / sigma if math.isfinite(sigma) else max(1e-9 * b, 1e-18)
 
 
+def _gear_kinks(par) -> tuple:
+    """The gear law's kinks u = -+b/2 where they are sharp (sigma_g b >= SMOOTH_LAW; a
+    visibly rounded law is smooth and has none)."""
+    k_g, b, sigma = par
+    return (-0.5 * b, 0.5 * b) if sigma * b >= SMOOTH_LAW else ()
+
+
+def _clutch_kinks(par) -> tuple:
+    """The clutch law's stage transitions phi_Pr + phi_p(i), phi_Pr - phi_n(i) (and the
+    preload at phi_Pr) where they are sharp against the stages (sigma_C times the
+    narrowest stage >= SMOOTH_LAW); with the paper's sigma_C = 100 / rad they are rounded
+    over 0.01 rad, smooth, and have none."""
+    sC, phPr, N = par[0], par[4], int(par[5])
+    php, phn = par[6 + 2 * N:6 + 3 * N], par[6 + 3 * N:6 + 4 * N]
+    at = sorted({phPr, *(phPr + php[:N - 1]), *(phPr - phn[:N - 1])})
+    width = min(np.diff(at)) if len(at) > 1 else math.inf
+    return tuple(float(a) for a in at) if sC * width >= SMOOTH_LAW else ()
+
+
+def _gear_sharp(par):
+    """The gear law without its rounding where its kinks are sharp (:func:`_gear_kinks`)."""
+    return np.array([par[0], par[1], math.inf]) if _gear_kinks(par) else np.asarray(par)
+
+
+def _clutch_sharp(par):
+    """The clutch law with sharp stage transitions where they count as kinks."""
+    out = np.array(par, dtype=float)
+    if _clutch_kinks(par):
+        out[0] = math.inf
+    return out
+
+
 @dataclasses.dataclass(frozen=True)
 class Law:
     """One registered force law.
@@ -236,18 +268,27 @@ class Law:
     ``rate``: the law depends on the rate v (df/dv may be non-zero: the HBM adds its rate
     terms, Hill its Delta_1 term); ``cell_width(par)``: the smallest half-width h_0 of the
     AFT's cell mean of this element (0.0: sample it), None when the law has no cell mean
-    (:func:`element_force_mean`); ``pars``: the parameter-vector builder.
+    (:func:`element_force_mean`); ``pars``: the parameter-vector builder; ``kinks(par)``:
+    the values of u at which df/du jumps (the piece boundaries of
+    :mod:`geardyn.engine.floquet`), and ``sharp(par)`` the parameters of the law with those
+    kinks unrounded (between two kinks its derivative is then exactly one side's, as the
+    AFT's cell mean assumes). A law whose force itself jumps (a hysteresis with sigma_H =
+    inf) has a discontinuous vector field, which none of these covers.
     """
     kind: int
     name: str
     rate: bool
     cell_width: object
     pars: object
+    kinks: object = lambda par: ()
+    sharp: object = lambda par: par
 
 
 LAWS = {law.kind: law for law in (
-    Law(KIND_CLUTCH, "clutch", rate=True, cell_width=None, pars=clutch_pars),
-    Law(KIND_GEAR, "gear", rate=False, cell_width=_gear_cell_width, pars=gear_pars),
+    Law(KIND_CLUTCH, "clutch", rate=True, cell_width=None, pars=clutch_pars,
+        kinks=_clutch_kinks, sharp=_clutch_sharp),
+    Law(KIND_GEAR, "gear", rate=False, cell_width=_gear_cell_width, pars=gear_pars,
+        kinks=_gear_kinks, sharp=_gear_sharp),
     Law(KIND_CUBIC, "cubic", rate=False, cell_width=None, pars=cubic_pars),
 )}
 

@@ -10,14 +10,14 @@ Hermite curve
 and each trial point z(u) is corrected back onto the branch by the tracer's own corrector
 in the hyperplane through z(u) orthogonal to the chord (pseudo-arclength with the chord as
 direction: valid through folds, where lam is not monotone in u). A scalar quantity g of a
-solution (the minimum of an output, Hill's stability margin, ...) is then located where
+solution (the minimum of an output, the stability margin, ...) is then located where
 g = level by Brent's method on u, and an extremum of g by a bounded scalar minimisation:
 the located value depends on the points only through the bracket, and is exact to the
 corrector's tolerance (geardyn.engine.newton.NEWTON_TOL) and the root finder's ``xtol``.
 
 :class:`Locator` does this for one branch; ``g(point)`` receives a :class:`Point` (the
 corrected solution y = [X, lam], its Newton result with the Jacobian [dR/dX | dR/dlam] and
-the force derivative samples, so Hill's exponents can be computed there).
+the force derivative samples, so the Floquet exponents can be computed there).
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ import dataclasses
 import numpy as np
 import scipy.optimize
 
-from . import hill
+from . import stability as _stability
 from .continuation import FrequencyProblem, scales
 from .newton import NEWTON_TOL
 
@@ -172,14 +172,13 @@ class _Failed(Exception):
     pass
 
 
-def stability_margin(locator: Locator, pt: Point) -> float:
-    """Hill's stability margin max Re(lambda) / W - TOL_RE at a located point: negative
-    when stable (:func:`geardyn.engine.hill.is_stable`), NaN when Hill fails."""
+def stability_margin(locator: Locator, pt: Point, stability=None) -> float:
+    """The stability margin max Re(lambda) / W - TOL_RE at a located point by the verdict
+    ``stability`` (:func:`geardyn.engine.stability.choose`; default: the one the branch was
+    traced with, else the default verdict): negative when stable, NaN when it fails."""
     br, prob = locator.br, locator.prob
+    v = _stability.choose(stability if stability is not None else (br.verdict or True))
     m = prob.m
     w = prob.w(pt.lam)
-    ex = hill.floquet_exponents(prob.system(pt.lam), br.basis, w, pt.J[:, :m], pt.fv)
-    re = np.asarray(ex).real
-    if not np.all(np.isfinite(re)):
-        return np.nan
-    return float(np.max(re) / (w / br.basis.eta) - hill.TOL_RE)
+    ex = v.exponents(prob.system(pt.lam), br.basis, w, pt.X, pt.J[:, :m], pt.fv)
+    return v.margin(ex, w, br.basis.eta)

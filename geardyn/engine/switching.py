@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import hbm, hill
+from . import stability as _stability
 from .continuation import (Branch, FrequencyProblem, ParameterProblem, Tracer, scales,
                            trace_options)
 from .locate import Locator
@@ -35,8 +36,9 @@ def _doubled(locator, pt):
     br, prob = locator.br, locator.prob
     m = prob.m
     w = prob.w(pt.lam)
-    ex = hill.floquet_exponents(prob.system(pt.lam), br.basis, w, pt.J[:, :m], pt.fv)
-    mu = hill.multipliers(ex, w, br.basis.eta)
+    v = _stability.choose(br.verdict or True)
+    ex = v.exponents(prob.system(pt.lam), br.basis, w, pt.X, pt.J[:, :m], pt.fv)
+    mu = v.multipliers(ex, w, br.basis.eta)
     real_neg = (np.abs(mu.imag) <= 1e-6 * np.abs(mu)) & (mu.real < 0)
     return bool(np.any(real_neg & (np.abs(mu) > 1.0)))
 
@@ -128,5 +130,6 @@ def switch_period_doubling(branch, i, p_range=None, eta=2, epsilon=0.05, system_
     info["side"] = "above" if lam1 >= pt.lam else "below"
     br = Branch(prob_f.sys0, full, requested=full, param_name=branch.param_name,
                 start="period doubling")
-    br = Tracer(prob_f, br, opts, stability=True).run(X1, lam1, end, t_start=step)
+    br = Tracer(prob_f, br, opts, stability=branch.verdict or True).run(X1, lam1, end,
+                                                                        t_start=step)
     return br, info

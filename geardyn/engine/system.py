@@ -12,8 +12,10 @@ coordinate's characteristic size, used to scale Newton unknowns and RK error nor
 The compiled kernels take the system as one record, :attr:`System.arrays`
 (:class:`SystemArrays`, a namedtuple: numba passes it as one typed tuple), which adds
 the per-element facts of the force-law registry (:data:`geardyn.engine.forces.LAWS`):
-``rate`` (the law depends on the rate v) and ``cell_h0`` (the floor of its AFT cell mean,
-0 for sampled elements).
+``rate`` (the law depends on the rate v), ``cell_h0`` (the floor of its AFT cell mean,
+0 for sampled elements) and its kinks (the values of u where df/du jumps, element e's in
+``kinks[kink_off[e]:kink_off[e+1]]``: the piece boundaries of :mod:`geardyn.engine.floquet`)
+with ``pars_sharp``, the parameters with those kinks unrounded (the law between them).
 """
 from __future__ import annotations
 
@@ -26,7 +28,8 @@ import numpy as np
 from . import forces
 
 SystemArrays = collections.namedtuple("SystemArrays",
-                                      "M C K W kinds offsets pars rate cell_h0")
+                                      "M C K W kinds offsets pars rate cell_h0 kinks "
+                                      "kink_off pars_sharp")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -87,15 +90,22 @@ class System:
         c = np.ascontiguousarray
         rate = np.zeros(self.n_el, dtype=np.bool_)
         cell_h0 = np.zeros(self.n_el)
+        kinks, kink_off, sharp = [], [0], []
         for e in range(self.n_el):
             law = forces.law(self.kinds[e])
+            par = self.pars[self.offsets[e]:self.offsets[e + 1]]
             rate[e] = law.rate
             if law.cell_width is not None:
-                cell_h0[e] = law.cell_width(self.pars[self.offsets[e]:self.offsets[e + 1]])
+                cell_h0[e] = law.cell_width(par)
+            kinks += list(law.kinks(par))
+            kink_off.append(len(kinks))
+            sharp.append(np.asarray(law.sharp(par), dtype=float))
         return SystemArrays(c(self.M, dtype=float), c(self.C, dtype=float),
                             c(self.K, dtype=float), c(self.W, dtype=float),
                             c(self.kinds, dtype=np.int64), c(self.offsets, dtype=np.int64),
-                            c(self.pars, dtype=float), rate, cell_h0)
+                            c(self.pars, dtype=float), rate, cell_h0,
+                            np.array(kinks, dtype=float), np.array(kink_off, dtype=np.int64),
+                            c(np.concatenate(sharp) if sharp else np.zeros(0), dtype=float))
 
 
 def make_system(M, C, K, elements, F0=None, harmonics=(), x_scale=None, names=(),

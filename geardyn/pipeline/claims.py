@@ -184,6 +184,15 @@ class ClaimRecorder:
         the paper-method value in REPORT.md ("physical"); ``source`` says what it was
         measured on. Call after :meth:`measure`; an exception is recorded as an error of
         the physical value only."""
+        return self._beside("physical", claim_id, fn, source)
+
+    def floquet(self, claim_id: str, fn, source: str = "HBM, Floquet's verdict"):
+        """The same claim measured on the same HBM solutions with Floquet's verdict in
+        place of Hill's (:mod:`geardyn.engine.stability`): the third column of REPORT.md,
+        judged by the same criterion; as :meth:`physical` otherwise."""
+        return self._beside("floquet", claim_id, fn, source)
+
+    def _beside(self, key, claim_id, fn, source):
         self._row(claim_id)
         res = self.results.setdefault(claim_id, {"id": claim_id, "measured": None,
                                                  "details": {}, "error": None})
@@ -191,12 +200,12 @@ class ClaimRecorder:
             out = fn()
             value, details = out if isinstance(out, tuple) and len(out) == 2 \
                 and isinstance(out[1], dict) else (out, {})
-            res["physical"] = {"measured": files.to_jsonable(value), "source": str(source),
-                               "details": files.to_jsonable(details), "error": None}
+            res[key] = {"measured": files.to_jsonable(value), "source": str(source),
+                        "details": files.to_jsonable(details), "error": None}
         except Exception:  # noqa: BLE001 - recorded, shown in the report
-            res["physical"] = {"measured": None, "source": str(source), "details": {},
-                               "error": traceback.format_exc()}
-        return res["physical"]
+            res[key] = {"measured": None, "source": str(source), "details": {},
+                        "error": traceback.format_exc()}
+        return res[key]
 
     def note(self, text: str):
         """A finding in words, shown under "Notes from the notebook runs" in REPORT.md."""

@@ -182,6 +182,30 @@ def pipeline_version(package_dir=PACKAGE_DIR) -> str:
     return layers_version(PIPELINE_LAYERS, package_dir)
 
 
+def cpu_model(cpuinfo="/proc/cpuinfo") -> str:
+    """The processor's model name: the first ``model name`` of ``/proc/cpuinfo`` (Linux),
+    else :func:`platform.processor`, else "unknown CPU model"."""
+    import platform
+    try:
+        with open(cpuinfo, encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                key, sep, value = line.partition(":")
+                if sep and key.strip().lower() == "model name" and value.strip():
+                    return " ".join(value.split())
+    except OSError:
+        pass
+    return platform.processor().strip() or "unknown CPU model"
+
+
+def machine_description() -> str:
+    """This machine as measured now, for notes on wall times: its CPU count
+    (:func:`os.cpu_count`) and model (:func:`cpu_model`), e.g. "4 CPUs, AMD EPYC 7B13"."""
+    import os
+    n = os.cpu_count()
+    count = f"{n} CPU{'s' if n != 1 else ''}" if n else "unknown CPU count"
+    return f"{count}, {cpu_model()}"
+
+
 def cache_key(name: str, inputs, version: str) -> str:
     """sha256 hex digest of (name, canonical inputs, code version)."""
     blob = json.dumps({"name": name, "inputs": canonical_inputs(inputs), "code": version},
@@ -215,7 +239,8 @@ class Cache:
 
     ``cache.call(func, *args, **kwargs)`` returns ``func(*args, **kwargs)``, loading it
     from disk when an entry with the same (name, inputs, code version) exists. Every
-    call is logged in ``cache.events``. ``enabled=False`` computes always (and logs).
+    call is logged in ``cache.events`` (and so is every entry used through ``get``/``put``
+    and reported with :meth:`record`). ``enabled=False`` computes always (and logs).
     """
 
     def __init__(self, root, enabled: bool = True, version: str | None = None):
@@ -315,6 +340,14 @@ class Cache:
         key = self.put(name, inputs, value, {"seconds": seconds, "created": created})
         self.events.append(CacheEvent(name, key, False, seconds, created))
         return value
+
+    def record(self, name: str, inputs, hit: bool, seconds: float, created: str = "") -> None:
+        """Log a cached computation made through :meth:`get` and :meth:`put` instead of
+        :meth:`call` (the tasks of :func:`geardyn.driveline.cluster.run_tasks`, computed in
+        other processes): it counts in :meth:`summary` and :meth:`results_summary` like a
+        call. ``seconds``: its compute time (of the original run on a hit)."""
+        self.events.append(CacheEvent(name, self.key(name, inputs), bool(hit), float(seconds),
+                                      str(created)))
 
     @property
     def last(self) -> CacheEvent | None:

@@ -14,7 +14,8 @@ ratio) for a two-parameter map:
   light grey), hatched and crossed alike: where the HBM solution is not an orbit its
   impact velocities come from a time reconstruction that is not a motion, and its rattle
   power can lie orders of magnitude below the time integration's (benchmarks/README.md,
-  rattle maps).
+  rattle maps). Its title names the method of the map (HBM, NS, or auto: HBM where one
+  of its solutions is a motion, NS elsewhere); on an auto map the NS cells carry a dot.
 
 On both: the paper's Section 5 thresholds (dashed: no impact; dotted: single solution, as
 ratios, with their side) with a marker at w_bar = 0.9 where the paper states them, the
@@ -105,7 +106,8 @@ def map_figure(ds, paper=None, thresholds=None, title=None, figsize=(11.5, 5.0))
                       shading="flat")
         pm = ax.pcolormesh(xe, ye, np.ma.masked_where(~(power > 0), power), norm=norm,
                            cmap="magma_r", shading="flat")
-        over = "the up- and down-sweep" if "sweep" in ds.dims else "the stable solutions"
+        over = {"ns": "the up- and down-sweep", "auto": "the motions (HBM) / sweeps (NS)"}.get(
+            ds.attrs.get("method"), "the stable solutions")
         fig.colorbar(pm, ax=ax, label=f"rattle power (W), max over {over}", shrink=0.9)
     else:
         ax.pcolormesh(xe, ye, np.ma.masked_invalid(np.where(np.isfinite(power), 1.0, np.nan)),
@@ -121,7 +123,17 @@ def map_figure(ds, paper=None, thresholds=None, title=None, figsize=(11.5, 5.0))
         handles.append(Line2D([], [], ls="none", marker="x", ms=4, mew=0.7, color="0.35",
                               label=f"HBM solution not an orbit (return residual > "
                                     f"{ds.attrs.get('orbit_threshold', '')})"))
+    ns_cells = (ds["cell_method"].transpose("ratio", x).values == "ns"
+                if "cell_method" in ds else np.zeros(regime.shape, bool))
+    if ns_cells.any():
+        handles.append(Line2D([], [], ls="none", marker="o", ms=3.5, mfc="white", mec="k",
+                              mew=0.5, label="cell by time integration (NS): no HBM "
+                                             "solution there is a motion"))
     for k, ax in enumerate(axes):
+        if ns_cells.any():
+            X, Y = np.meshgrid(xs, ys)
+            ax.plot(X[ns_cells], Y[ns_cells], ls="none", marker="o", ms=2.4, mfc="white",
+                    mec="k", mew=0.4, zorder=4)
         if notorbit.any():   # on both panels: such a cell's rattle power is not a motion's
             X, Y = np.meshgrid(xs, ys)
             ax.plot(X[notorbit], Y[notorbit], ls="none", marker="x", ms=2.2, mew=0.5,
@@ -149,7 +161,10 @@ def map_figure(ds, paper=None, thresholds=None, title=None, figsize=(11.5, 5.0))
         ax.set_xlim(xe[0], xe[-1])
         ax.set_ylim(ye[0], ye[-1])
         ax.grid(False)
-        ax.set_title(["(a) impact regime", "(b) rattle power"][k], fontsize=9)
+        method = {"hbm": "HBM", "ns": "NS", "auto": "auto: HBM motions, NS elsewhere"}.get(
+            ds.attrs.get("method"), "")
+        ax.set_title([f"(a) impact regime ({method})", f"(b) rattle power ({method})"][k],
+                     fontsize=9)
     axes[0].set_ylabel(plotting.RATIO_LABELS.get(parameter, parameter))
     if paper is not None:
         side = ">" if paper["side"] == "above" else "<"

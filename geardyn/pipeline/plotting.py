@@ -100,13 +100,21 @@ def _runs(mask):
 
 def stacked(traces) -> pd.DataFrame:
     """Several traces as one table for :meth:`PaperFigure.line`, numbered in column ``piece``
-    (drawn trace by trace). Their ``attrs`` are dropped: pandas compares the attrs of the
-    tables it joins, and traces carry different ones."""
-    parts = []
-    for k, t in enumerate(traces):
+    (drawn trace by trace, and branch by branch where a trace holds several: the ``branch``
+    column of :func:`geardyn.orbit_response`). Their ``attrs`` are dropped: pandas compares
+    the attrs of the tables it joins, and traces carry different ones."""
+    parts, n = [], 0
+    for t in traces:
         t = t.copy()
         t.attrs = {}
-        parts.append(t.assign(piece=k))
+        if "branch" in t.columns and len(t):
+            b = t["branch"].to_numpy(int)
+            new = np.r_[True, b[1:] != b[:-1]]
+            parts.append(t.assign(piece=n + np.cumsum(new) - 1))
+            n += int(new.sum())
+        else:
+            parts.append(t.assign(piece=n))
+            n += 1
     return pd.concat(parts, ignore_index=True)
 
 
@@ -350,7 +358,7 @@ def figure_metadata(name: str, settings: dict, title: str | None = None,
                     data_columns=None) -> dict:
     """The metadata record of a figure: name, title, geardyn code version, settings (no
     date: a figure redrawn from unchanged results is the same file)."""
-    from .. import __version__
+    from .._version import __version__
     return {
         "figure": name,
         "title": title,

@@ -52,14 +52,8 @@ def claims_status(out_dir, claims: pd.DataFrame | None = None) -> pd.DataFrame:
             where = run + (" quick" if data.get("quick") else "")
             if (data.get("code_version"), data.get("pipeline_version")) != version:
                 where += " (stale: code changed since)"
-        phys = (res or {}).get("physical")
-        if phys is None:
-            phys_text, phys_status = "not measured", "not run"
-        elif phys.get("error"):
-            phys_text, phys_status = f"error ({phys['source']})", "error"
-        else:
-            phys_status = status_of(row, {"measured": phys["measured"], "error": None})
-            phys_text = f"{format_value(phys['measured'])} ({phys['source']})"
+        phys_text, phys_status = _beside(row, (res or {}).get("physical"), True)
+        fl_text, fl_status = _beside(row, (res or {}).get("floquet"), False)
         rows.append({"id": row["id"], "figure": row["figure"], "claim": row["claim"],
                      "paper": row["paper_value"] + (f" {row['unit']}" if row["unit"] not in
                                                     ("", "-") and _is_number(row["paper_value"])
@@ -67,9 +61,22 @@ def claims_status(out_dir, claims: pd.DataFrame | None = None) -> pd.DataFrame:
                      "criterion": row["criterion"],
                      "measured": format_value(res["measured"]) if res else "—",
                      "status": st, "physical": phys_text, "physical_status": phys_status,
+                     "floquet": fl_text, "floquet_status": fl_status,
                      "measured_in": where, "run": run,
                      "error": (res or {}).get("error")})
     return pd.DataFrame(rows)
+
+
+def _beside(row, res, with_source):
+    """(text, status) of a value measured beside the paper's method ("physical" or
+    "floquet" of a claim's result), judged by the claim's own criterion."""
+    if res is None:
+        return "not measured", "not run"
+    if res.get("error"):
+        return f"error ({res['source']})", "error"
+    status = status_of(row, {"measured": res["measured"], "error": None})
+    text = format_value(res["measured"])
+    return (f"{text} ({res['source']})" if with_source else text), status
 
 
 def _is_number(s) -> bool:
@@ -129,12 +136,12 @@ FIGURE_CAPTIONS = {
     "fig_map_k_C4": "Beyond the paper: rattle map of k_C4/k_C4n (0.6-1.2) against omega_bar "
                     "(0.80-1.05), HBM N_max = 6, eta = 2, Case IV, zeta = 0.013: (a) impact "
                     "regime, (b) rattle power (W); the paper's thresholds in cyan",
-    "fig_map_T_Du_ns": "Beyond the paper: the rattle map of T_Du/T_Dun (0.5-2) against "
-                       "omega_bar (0.80-1.05) by NS (an up- and a down-sweep at 11 ratios x 26 "
-                       "frequencies), Case IV, zeta = 0.013: (a) impact regime of the motions "
-                       "(chaotic in purple; hatched where the sweeps differ), (b) rattle power (W) "
-                       "of the motions themselves, also where the HBM map's solutions are not "
-                       "orbits",
+    "fig_map_T_Du_auto": "Beyond the paper: the rattle map of T_Du/T_Dun (0.5-2) against "
+                         "omega_bar (0.80-1.05) by the auto method (11 ratios x 26 "
+                         "frequencies): HBM (Floquet's verdict) where a solution is a quiet "
+                         "motion, NS elsewhere (dotted cells), Case IV, zeta = 0.013: (a) "
+                         "impact regime of the motions (chaotic in purple), (b) rattle power "
+                         "(W) of the motions themselves, with its 95 % interval where chaotic",
 }
 
 PAPER_HBM_SECONDS = 89.0
@@ -173,7 +180,7 @@ def write_report(out_dir, runs: list[dict] | None = None) -> Path:
     invocation): no dates, wall times or cache hit counts, so that a rerun with unchanged
     results rewrites it byte for byte (those are in reproduce.py's untracked ``run.log``).
     """
-    from .. import __version__
+    from .._version import __version__
     out_dir = Path(out_dir)
     st = claims_status(out_dir)
     counts = st["status"].value_counts().to_dict()
@@ -192,6 +199,13 @@ def write_report(out_dir, runs: list[dict] | None = None) -> Path:
     L.append("")
     L.append("**Summary:** " + ", ".join(f"{counts.get(s, 0)} {s}" for s in STATUSES)
              + f" (of {len(st)} claims).")
+    for col, words in (("floquet", "HBM with Floquet's verdict"),
+                       ("physical", "physical (the true motions)")):
+        c = st[f"{col}_status"].value_counts().to_dict()
+        L.append("")
+        L.append(f"**{words[0].upper() + words[1:]}:** " + ", ".join(
+            f"{c.get(s, 0)} {s}" for s in STATUSES if s != "not run")
+            + f", {c.get('not run', 0)} not measured (of {len(st)} claims).")
     L.append("")
     failed = {r["run"]: r for r in (runs or []) if r["status"] == "failed"}
     names = sorted(set(results) | set(failed))
@@ -217,18 +231,22 @@ def write_report(out_dir, runs: list[dict] | None = None) -> Path:
                   "```"]
         L.append("")
     L += ["## Claims", "", "*measured* and *status*: the paper's method (HBM, Hill) as the paper "
-          "states it; *physical*: the same claim on the true motions - the time integration "
-          "(NS) or the true periodic orbits (shooting) - where geardyn measures it, judged by "
-          "the same criterion.", "",
-          "| id | figure | claim | paper | criterion | measured | status | physical | "
-          "physical status | measured in |", "|---|---|---|---|---|---|---|---|---|---|"]
+          "states it; *HBM + Floquet*: the same claim on the same HBM solutions with Floquet's "
+          "verdict (the multipliers of each solution's own linearisation, geardyn's default) in "
+          "place of Hill's, where the claim reads stability; *physical*: the same claim on the "
+          "true motions - the time integration (NS) or the true periodic orbits (shooting) - "
+          "where geardyn measures it. Each judged by the same criterion.", "",
+          "| id | figure | claim | paper | criterion | measured | status | HBM + Floquet | "
+          "Floquet status | physical | physical status | measured in |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     badge = {"reproduced": "✅ reproduced", "not reproduced": "❌ not reproduced",
              "not run": "⏸ not run", "error": "⚠️ error"}
     pbadge = dict(badge, **{"not run": "—"})
     for _, r in st.iterrows():
         L.append("| " + " | ".join(md_escape(v) for v in (
             r["id"], r["figure"], r["claim"], r["paper"], r["criterion"], r["measured"],
-            badge[r["status"]], r["physical"], pbadge[r["physical_status"]],
+            badge[r["status"]], r["floquet"], pbadge[r["floquet_status"]], r["physical"],
+            pbadge[r["physical_status"]],
             r["measured_in"])) + " |")
     errs = st[st["status"] == "error"]
     for _, r in errs.iterrows():

@@ -24,8 +24,12 @@ P = geardyn.paper_parameters(zeta=0.013)
 def traces():
     out = {}
     for ds_max in (0.5, 0.25):
-        up = geardyn.hbm_response(P, 0.85, 0.95, nmax=6, eta=2, ds_max=ds_max)
-        down = geardyn.hbm_response(P, 0.95, 0.85, nmax=6, eta=2, ds_max=ds_max)
+        # Hill's verdict, the paper's method that the claims read (under Floquet's, the
+        # impacting HBM solutions' stability has islands narrower than these steps)
+        up = geardyn.hbm_response(P, 0.85, 0.95, nmax=6, eta=2, ds_max=ds_max,
+                                  stability="hill", verify=False)
+        down = geardyn.hbm_response(P, 0.95, 0.85, nmax=6, eta=2, ds_max=ds_max,
+                                    stability="hill", verify=False)
         out[ds_max] = (up, down)
     return out
 
@@ -119,7 +123,8 @@ def test_flat_resonance_peak_located_independent_of_the_step():
     p = geardyn.paper_parameters(case="IV", zeta=0.013, k_C4=1279.2)
     loc = {}
     for ds_max in (0.5, 0.25):
-        df = geardyn.hbm_response(p, 0.80, 0.88, nmax=6, eta=2, ds_max=ds_max)
+        df = geardyn.hbm_response(p, 0.80, 0.88, nmax=6, eta=2, ds_max=ds_max,
+                                  stability="hill", verify=False)
         loc[ds_max] = LC.stable_extreme(df, "d4_max")
         assert loc[ds_max][1] >= df.loc[df.stable, "d4_max"].max() - 1e-12
     assert 0.82 < loc[0.5][0] < 0.85

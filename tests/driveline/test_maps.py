@@ -104,8 +104,11 @@ def test_cluster_started_from_a_script_without_the_main_guard_says_why(tmp_path)
 def small_map(tmp_path_factory):
     root = tmp_path_factory.mktemp("map")
     cache = files.Cache(root / "cache")
+    # Hill's verdict, the paper's method (test_floquet_map_calls_the_rattle_unstable: the
+    # default)
     ds = geardyn.rattle_map(P, wbar=(0.85, 0.95, 5), parameter="T_Du", ratios=(0.5, 2.0, 3),
-                            cache=cache, progress=False, path=root / "map.nc", n_workers=2)
+                            cache=cache, progress=False, path=root / "map.nc", n_workers=2,
+                            stability="hill", method="hbm")
     return ds, root, cache
 
 
@@ -138,11 +141,24 @@ def test_small_map_regimes(small_map):
     assert (ds.map_category.values[ds.map_regime.values != "none"] == "not an orbit").all()
 
 
+def test_floquet_map_calls_the_rattle_unstable():
+    """The default verdict (Floquet's): at half the drag the double-sided HBM solutions from
+    w_bar = 0.9 on, stable by Hill's verdict (test_small_map_regimes), are unstable in their
+    own linearisation, so no stable solution is double-sided there; below the rattle both
+    verdicts agree."""
+    ds = geardyn.rattle_map(P, wbar=(0.85, 0.95, 5), parameter="T_Du", ratios=[0.5],
+                            progress=False, n_workers=1, method="hbm")
+    assert ds.attrs["stability"] == "floquet"
+    reg = list(ds.map_regime.sel(ratio=0.5).values)
+    assert reg[:2] == ["none", "none"]
+    assert "double" not in reg[2:], reg
+
+
 def test_map_matches_the_response_table(small_map):
     """The map's solutions at the nominal ratio = the refined HBM response at those w_bar
     (same regime set, same delta_4 to the Newton tolerance)."""
     ds, _, _ = small_map
-    col = maps.frequency_task(P, "T_Du", 1.25, ds.wbar.values)
+    col = maps.frequency_task(P, "T_Du", 1.25, ds.wbar.values, stability="hill")
     sel = ds.sel(ratio=1.25)
     n = col["regime"].shape[1]
     assert np.array_equal(sel.regime.values[:, :n], col["regime"])
@@ -175,13 +191,14 @@ def test_resume_recomputes_only_unfinished_tasks(small_map):
     entries = sorted((root / "cache").rglob("*.pkl"))
     assert len(entries) == 3
     task = dict(params=P, parameter="T_Du", ratio=1.25, wbar=ds.wbar.values, nmax=6, eta=2,
-                verify=True)
+                verify=True, stability="hill")
     key = cache.key("geardyn.driveline.maps.frequency_task", task)
     victim = [e for e in entries if e.stem == key]
     assert len(victim) == 1
     victim[0].unlink()
     again = geardyn.rattle_map(P, wbar=(0.85, 0.95, 5), parameter="T_Du",
-                               ratios=(0.5, 2.0, 3), cache=cache, progress=False, n_workers=1)
+                               ratios=(0.5, 2.0, 3), cache=cache, progress=False, n_workers=1,
+                               stability="hill", method="hbm")
     assert list(again.task_cached.values) == [1, 0, 1]
     keep = [v for v in ds.data_vars if not v.startswith("task_")]
     assert again[keep].equals(ds[keep])
@@ -206,7 +223,8 @@ def test_two_parameter_map():
     where the resting solution remains (the rattling one still exists, unstable)."""
     hb = geardyn.rattle_map(P, wbar=0.9, parameter="T_Du", ratios=[0.5, 2.0],
                             parameter2="k_C4", ratios2=[0.95, 1.0, 1.05], progress=False,
-                            n_workers=2, freq_range=(0.88, 0.92), end_starts=False)
+                            n_workers=2, freq_range=(0.88, 0.92), end_starts=False,
+                            stability="hill", method="hbm")
     assert hb.map_regime.dims == ("ratio", "ratio2") and hb.attrs["parameter2"] == "k_C4"
     assert hb.attrs["wbar"] == 0.9
     assert list(hb.task_status.values) == ["ok", "ok"]
@@ -254,3 +272,33 @@ def test_map_figure_marks_not_an_orbit_on_both_panels(small_map):
             assert len(crosses) == 1 and len(crosses[0].get_xdata()) == n
     finally:
         plt.close(fig)
+
+
+def test_auto_map_against_brute_force_ns():
+    """The auto map (the default method) against the NS map of the same small grid (T_Du
+    ratios 0.5 and 2, w_bar 0.86 / 0.90 / 0.94): the same regime in every cell, and where NS
+    impacts the rattle power inside the auto cell's 95 % interval or within 10 % (the
+    acceptance of benchmarks/bench_maps.py on the 11 x 26 grid); HBM answers the quiet
+    cells, NS the rattling ones, and the dataset says which."""
+    kw = dict(wbar=[0.86, 0.90, 0.94], parameter="T_Du", ratios=[0.5, 2.0], progress=False,
+              n_workers=2)
+    auto = geardyn.rattle_map(P, **kw)
+    ns = geardyn.rattle_map(P, method="ns", **kw)
+    assert auto.attrs["method"] == "auto" and auto.attrs["stability"] == "floquet"
+    assert list(auto.task_status.values) == ["ok", "ok"]
+    assert (auto.map_regime.values == ns.map_regime.values).all(), (
+        auto.map_regime.values, ns.map_regime.values)
+    imp = np.isin(ns.map_regime.values, ("single", "double"))
+    assert imp.any()
+    pa, pn = auto.rattle_power_max.values, ns.rattle_power_max.values
+    hw = auto.rattle_power_hw_max.values
+    ok = (np.abs(pa - pn) <= hw) | (np.abs(pa - pn) <= 0.1 * pn)
+    assert ok[imp].all(), (pa, pn, hw)
+    assert (auto.cell_method.values[imp] == "ns").all()
+    assert (auto.cell_method.sel(ratio=2.0).values == "hbm").all()
+    assert (auto.task_ns_seconds.sel(ratio=2.0) < 1.0).all()
+    with pytest.raises(ValueError, match="method: 'auto'"):
+        geardyn.rattle_map(P, wbar=0.9, parameter="T_Du", ratios=[1.0], parameter2="k_C4",
+                           ratios2=[0.9, 1.1], method="auto")
+    with pytest.raises(ValueError, match="method: must be one of"):
+        geardyn.rattle_map(P, method="monte-carlo")

@@ -215,7 +215,7 @@ def test_negative_hysteresis_refused():
         paper_parameters(H=(0.98, -1.0, 19.6, 26.5))
 
 
-@pytest.mark.parametrize("name", ["foo", "k_C5", "T_DVE2_table", "T_DVE2_given", "I_F"])
+@pytest.mark.parametrize("name", ["foo", "k_C5", "I_F"])  # T_DVE2_table, _given: test_messages
 def test_unknown_names(name):
     with pytest.raises(ValueError, match=rf"^{name}: unknown parameter name"):
         paper_parameters(**{name: 1.0})

@@ -21,12 +21,12 @@ P = geardyn.paper_parameters(zeta=0.013)
 
 @pytest.fixture(scope="module")
 def up_response():
-    return hbm_response(P, 0.8, 1.05, nmax=3, eta=2)
+    return hbm_response(P, 0.8, 1.05, nmax=3, eta=2, stability="hill", verify=False)
 
 
 @pytest.fixture(scope="module")
 def down_response():
-    return hbm_response(P, 1.05, 0.8, nmax=3, eta=2)
+    return hbm_response(P, 1.05, 0.8, nmax=3, eta=2, stability="hill", verify=False)
 
 
 def test_response_table_is_the_branch(up_response):
@@ -192,4 +192,6 @@ def test_verify_adds_the_return_residual():
     assert np.all(np.isfinite(r)) and r.max() < 2e-3
     br = df.attrs["branch"]
     assert r[len(r) // 2] == return_residual(br, len(r) // 2)
-    assert "return_residual" not in geardyn.hbm_response(p, 0.80, 0.81).columns
+    assert "return_residual" not in geardyn.hbm_response(p, 0.80, 0.81, verify=False).columns
+    default = geardyn.hbm_response(p, 0.80, 0.81)        # the check is on by default
+    assert {"return_residual", "orbit", "motion_ok", "mu_max"} <= set(default.columns)

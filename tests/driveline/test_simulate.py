@@ -204,3 +204,40 @@ def test_bad_input():
         steady_state(P, 0.9, ss_tol=-1)
     with pytest.raises(TypeError, match="params"):
         simulate("IV", 0.9, 1)
+
+
+@pytest.fixture(scope="module")
+def rattle_state():
+    """The phase-zero state of the double-sided HBM solution at w_bar = 0.9 (Case IV,
+    zeta = 0.013): a start on the chaotic rattle of the down-sweep."""
+    df = geardyn.hbm_response(P, 0.95, 0.88, nmax=6, eta=2, stability="hill", verify=False,
+                              measures=False)
+    br = df.attrs["branch"]
+    near = np.abs(df["wbar"].to_numpy() - 0.9)
+    i = int(np.flatnonzero((df["regime"] == "double").to_numpy())[
+        np.argmin(near[(df["regime"] == "double").to_numpy()])])
+    return br.state(i)
+
+
+def test_chaotic_rattle_power_comes_with_its_interval(rattle_state):
+    """simulate_sweep(interval=0.05): a chaotic motion is integrated on until the 95 %
+    batch-means interval of its rattle power is within 5 % of the mean; a tighter one
+    (0.5 %, capped at 400 periods) on the same motion, over more periods, lands inside the
+    first one's (widened by its own); a periodic motion has a zero half-width."""
+    a = simulate_sweep(P, [0.9], "down", x0=rattle_state, progress=False, interval=0.05)
+    r = a.iloc[0]
+    assert r["motion"] == "chaotic" and r["regime"] == "double"
+    assert r["ci_periods"] >= 100 and r["ci_periods"] % 10 == 0
+    assert 0 < r["rattle_power_hw"] <= 0.05 * r["rattle_power"]
+    assert r["impact_energy_hw"] > 0
+    b = simulate_sweep(P, [0.9], "down", x0=rattle_state, progress=False, interval=0.005,
+                       max_interval_periods=400).iloc[0]
+    assert b["ci_periods"] > r["ci_periods"]
+    assert b["rattle_power_hw"] < r["rattle_power_hw"]
+    assert abs(b["rattle_power"] - r["rattle_power"]) <= r["rattle_power_hw"] + b["rattle_power_hw"]
+    quiet = simulate_sweep(P, [0.85], "up", progress=False, interval=0.05).iloc[0]
+    assert quiet["motion"] == "periodic" and quiet["rattle_power_hw"] == 0.0
+    with pytest.raises(ValueError, match="interval"):
+        simulate_sweep(P, [0.9], progress=False, interval=-0.05)
+    with pytest.raises(ValueError, match="max_interval_periods"):
+        simulate_sweep(P, [0.9], progress=False, interval=0.05, max_interval_periods=5)

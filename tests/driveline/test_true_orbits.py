@@ -202,3 +202,26 @@ def test_table_concatenates():
     a = orbit_response(P, 0.85, 0.8501, switch=False)
     b = orbit_response(P, 0.8501, 0.8502, switch=False)
     assert len(pd.concat([a, b])) == len(a) + len(b)
+
+
+def test_response_holds_the_impacting_family():
+    """orbit_response starts also from the impacting HBM solutions: over 0.895-0.905 the
+    trace from the range's end stays quiet, and the double-sided period-1 family (delta_4
+    ~ +-0.055 mm, a multiplier ~ -1.7 at 0.9, unstable) comes from the HBM start, as a
+    branch of its own; without the impacting starts it is missing."""
+    kw = dict(max_points=6, switch=False, impacting_points=8)
+    df = orbit_response(P, 0.895, 0.905, **kw)
+    starts = df.attrs["impacting_starts"]
+    assert starts and any(s["traced"] for s in starts), starts
+    fam = df[df.branch == next(s["branch"] for s in starts if s["traced"])]
+    assert len(fam) >= 8 and (fam.regime == "double").all()
+    assert not fam.stable.any()
+    assert (fam.residual < 1e-6).all()
+    near = fam.iloc[int(np.argmin(np.abs(fam.wbar.to_numpy() - 0.9)))]
+    lead = near.multipliers[0]
+    assert abs(lead.imag) < 1e-6 and -2.5 < lead.real < -1.2, lead
+    assert (df[df.branch == 0].regime == "none").all()
+    quiet = orbit_response(P, 0.895, 0.905, impacting_starts=False, **kw)
+    assert quiet.attrs["impacting_starts"] == [] and (quiet.regime == "none").all()
+    with pytest.raises(ValueError, match="impacting_points"):
+        orbit_response(P, 0.895, 0.905, impacting_points=-1)

@@ -80,8 +80,9 @@ def extremum_fit(br, i, lam_scale):
 # ---------------------------------------------------------- Duffing, one harmonic
 @pytest.fixture(scope="module")
 def duffing_branch():
+    # Hill's verdict: its change coincides with the fold of the truncated (HBM) system
     return solve_and_continue(duffing(), 0.5, 2.5, nmax=1, eta=1, lam_scale=1.0, ds_max=0.05,
-                              tol=1e-10)
+                              tol=1e-10, stability="hill")
 
 
 def test_duffing_one_harmonic_relation_and_stability(duffing_branch):
@@ -257,7 +258,8 @@ def test_continue_parameter_forcing_amplitude_folds():
     assert br0.completed
     # lower branch up to the upper F-fold, back along the middle one, up the upper one
     br = continue_parameter(lambda p: duffing(F=p), 0.05, 2.0, w, br0.X[-1], nmax=1, eta=1,
-                            lam_scale=1.0, ds_max=0.02, tol=1e-12, param_name="F")
+                            lam_scale=1.0, ds_max=0.02, tol=1e-12, param_name="F",
+                            stability="hill")
     assert br.completed, br.stop_reason
     assert hb_relation_error(br, F_of=np.array(br.lam)) < 1e-10
     assert np.allclose(br.w, w, rtol=0, atol=0)
@@ -309,8 +311,8 @@ def test_eta2_reduction_matches_full_computation():
     multipliers over 2T are the squares of those over T."""
     p = geardyn.paper_parameters(zeta=0.013)
     sys = geardyn.Driveline(p).system()
-    red = solve_and_continue(sys, 0.8, 0.86, 3, 2)
-    full = solve_and_continue(sys, 0.8, 0.86, 3, 2, symmetry=False)
+    red = solve_and_continue(sys, 0.8, 0.86, 3, 2, stability="hill")
+    full = solve_and_continue(sys, 0.8, 0.86, 3, 2, symmetry=False, stability="hill")
     assert red.reduced and not full.reduced
     assert (red.basis.nmax, red.basis.eta, red.basis.kmax) == (3, 1, 3)
     assert (full.basis.nmax, full.basis.eta, full.basis.kmax) == (3, 2, 6)
@@ -398,7 +400,7 @@ def test_return_residual_tells_true_orbits_from_spurious_ones():
     br = solve_and_continue(duff, 0.5, 0.6, nmax=9, eta=1, stability=False, lam_scale=1.0)
     assert br.completed and shooting.return_residual(br, len(br) - 1) < 1e-6
     sys = geardyn.Driveline(geardyn.paper_parameters(case="IV", zeta=0.013)).system()
-    br = solve_and_continue(sys, 0.80, 1.00, nmax=6, eta=2)
+    br = solve_and_continue(sys, 0.80, 1.00, nmax=6, eta=2, stability="hill")
     lam = np.array(br.lam)
     st = br.stats("d4")
     assert shooting.return_residual(br, int(np.argmin(np.abs(lam - 0.85)))) < 1e-3

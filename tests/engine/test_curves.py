@@ -58,7 +58,9 @@ def duffing_h1():
     """One harmonic, started from all three closed-form solutions at F = 0.4."""
     starts = closed_form(0.4)
     assert len(starts) == 3
-    return B.parameter_diagram(duffing, starts, 0.4, 0.05, 1.0, W, nmax=1, eta=1, output="x")
+    # Hill's verdict (the truncated system's, whose stability changes at its folds)
+    return B.parameter_diagram(duffing, starts, 0.4, 0.05, 1.0, W, nmax=1, eta=1, output="x",
+                               stability="hill")
 
 
 def _amplitude2(df):

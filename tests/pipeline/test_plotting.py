@@ -52,6 +52,9 @@ def test_stacked_numbers_traces_and_drops_their_attrs():
     out = plotting.stacked([a, b])
     assert out["piece"].tolist() == [0, 0, 1] and out["d4_max"].tolist() == [1.0, 2.0, 3.0]
     assert out.attrs == {} and a.attrs["stop_reasons"] == ["a"] and "piece" not in a.columns
+    # a trace of several branches (an orbit_response table) is drawn branch by branch
+    c = pd.DataFrame({"wbar": [0.9, 0.91, 0.88, 0.89], "d4_max": [1.0] * 4, "branch": [0, 0, 1, 1]})
+    assert plotting.stacked([a, c, b])["piece"].tolist() == [0, 0, 1, 1, 2, 2, 3]
 
 
 def test_legend_names_the_method_of_each_unstable_verdict():
