@@ -1,5 +1,5 @@
 """Benchmark: how much of a branch Hill tracking could skip - the centroid selection along
-the response branch (issue 17, item 1).
+the response branch.
 
 The full Hill method (geardyn.engine.hill) keeps, of the 2 n H eigenvalues of the Hill
 matrix, the 2 n whose eigenvectors have the smallest |centroid| kappa. A tracked method

@@ -4,7 +4,7 @@ map (HBM, NS where no HBM solution is a motion) against the brute-force NS map.
 
 Printed, not asserted. Run with the project's interpreter, one benchmark at a time:
 
-    nice -n 5 python benchmarks/bench_maps.py                 # the 40 x 101 map
+    nice -n 5 python benchmarks/bench_maps.py                 # the 40 x 101 map
     nice -n 5 python benchmarks/bench_maps.py --ratios 10 --repeat 3
 
 1. An HBM map of T_Du/T_Dun (0.5-2) against w_bar (0.80-1.05): ``--ratios`` x ``--wbar``

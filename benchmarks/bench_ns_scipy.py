@@ -1,4 +1,4 @@
-"""Benchmark (issue 17, item 2): geardyn's NS integrator against scipy.integrate's solvers.
+"""Benchmark: geardyn's NS integrator against scipy.integrate's solvers.
 
 The same driveline steady-state sweep - Case IV, zeta = 0.013, w_bar = 0.80 ... 1.00 in
 steps of 0.01 (21 frequencies), swept up and then down - integrated by geardyn's
@@ -85,7 +85,7 @@ per frequency (said so in the table).
 
     python benchmarks/bench_ns_scipy.py [--repeat 3] [--methods DOP853,Radau,LSODA]
 
-Target (issue 17): geardyn NS >= 50x faster than the best solve_ivp method at equal
+Target: geardyn NS >= 50x faster than the best solve_ivp method at equal
 accuracy. Last line: a JSON summary.
 """
 import argparse

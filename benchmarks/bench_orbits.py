@@ -1,4 +1,4 @@
-"""Shooting continuation of periodic orbits (issue #13): figures, no assertions.
+"""Shooting continuation of periodic orbits: figures, no assertions.
 
     python benchmarks/bench_orbits.py              # the full run (about an hour here)
     python benchmarks/bench_orbits.py --quick      # 120 points per branch (~20 min)
@@ -13,7 +13,7 @@ B. the driveline's period-1 branch w_bar 0.80 -> 1.00 (Case IV, zeta = 0.013) fr
 C. beside it the HBM response over the same range with harmonics up to 6 w
    (``geardyn.hbm_response(p, 0.8, 1.0, nmax=6, eta=1)``, Hill at every point): wall
    seconds, points, its folds and flags;
-D. the branch through the double-sided period-1 orbit at w_bar = 0.9 (issue #13), traced
+D. the branch through the double-sided period-1 orbit at w_bar = 0.9, traced
    both ways over [0.80, 1.00];
 E. the period-doubling cascade from that orbit (each switched branch followed to its
    first doubling): PD w_bar per period, spacings, Feigenbaum ratios; and the PD at 0.9014

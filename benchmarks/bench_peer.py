@@ -1,4 +1,4 @@
-"""Peer benchmark (issue 4): geardyn against pyHarm on the 1-DOF clearance oscillator.
+"""Peer benchmark: geardyn against pyHarm on the 1-DOF clearance oscillator.
 
     x'' + 0.02 x' + x + f_gap(x) = 0.02 cos(w t),  f_gap = dead zone of half-width 0.1,
 

@@ -1,4 +1,4 @@
-"""The peer-benchmark problem (issue 4): a 1-DOF clearance oscillator, and branch figures.
+"""The peer-benchmark problem: a 1-DOF clearance oscillator, and branch figures.
 
     x'' + c x' + k x + f_gap(x) = F cos(w t),   c = 0.02, k = 1, F = 0.02,
     f_gap(x) = k_g (|x| - g) sign(x) for |x| > g, 0 inside,   k_g = 1, g = 0.1,

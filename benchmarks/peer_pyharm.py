@@ -1,4 +1,4 @@
-"""pyHarm side of the peer benchmark (issue 4): the clearance oscillator of peer_problem.
+"""pyHarm side of the peer benchmark: the clearance oscillator of peer_problem.
 
 Run with the benchmark-only venv (pyHarm is never a geardyn dependency):
 

@@ -12,7 +12,6 @@ from pathlib import Path
 
 import nbformat
 import pytest
-from distributed import Client, LocalCluster
 
 import geardyn
 from geardyn.driveline import cluster
@@ -193,13 +192,6 @@ def test_unknown_name_lists_only_what_can_be_set():
 def slow_square(x):
     time.sleep(0.05)
     return x * x
-
-
-@pytest.fixture(scope="module")
-def inproc():
-    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
-                      dashboard_address=":0") as lc, Client(lc) as c:
-        yield c
 
 
 def _run_table_row(report_md: Path, run: str) -> dict:

@@ -340,16 +340,13 @@ def _impacting_families(params, system, M, fam, lo, hi, eng, points):
         j = i
         while j + 1 < imp.size and imp[j + 1]:
             j += 1
-        k = (i + j) // 2
-        i = j + 1
-        wbar = float(br.lam[k])
+        run, i = (i, j), j + 1
+        k, wbar, po, why = _impacting_orbit(system, br, hb, run, params.b)
         rec = dict(wbar=wbar, d4_max=float(hb["d4_max"].iloc[k]),
-                   d4_min=float(hb["d4_min"].iloc[k]), regime=str(hb["regime"].iloc[k]))
-        po = shooting.periodic_orbit(system, wbar * system.omega_ref, br.state(k), tol=1e-10,
-                                     max_iter=30, max_relax=2)
-        if not po.converged:
-            out.append(dict(rec, traced=False, reason=f"no orbit from the HBM state: "
-                                                      f"{po.message}"))
+                   d4_min=float(hb["d4_min"].iloc[k]), regime=str(hb["regime"].iloc[k]),
+                   run=[float(br.lam[run[0]]), float(br.lam[run[1]])])
+        if po is None:
+            out.append(dict(rec, traced=False, reason=why))
             continue
         if _held(branches, po.y0, wbar, M):
             out.append(dict(rec, traced=False, reason="its orbit lies on a traced branch"))
@@ -374,6 +371,35 @@ def _impacting_families(params, system, M, fam, lo, hi, eng, points):
                                 "; ".join(f"branch {b.id} (period {b.period}): {b.stop_reason}"
                                           for b in branches))
     return merged, out
+
+
+def _impacting_orbit(system, br, hb, run, b, tries=9):
+    """An impacting true orbit near a run (first, last index) of impacting HBM solutions:
+    Newton-shooting from the run's middle solution, then from solutions spread along the
+    run, until one converges to an orbit that impacts (a period of it integrated: delta_4
+    leaves the drive flank). Returns (index, wbar, orbit or None, why not)."""
+    from geardyn.engine import rk
+    i, j = run
+    order = sorted(range(i, j + 1), key=lambda k: abs(k - (i + j) // 2))
+    step = max(1, (j - i + 1) // tries)
+    cand = [k for k in order if (k - i) % step == 0][:tries] or [order[0]]
+    it = rk.Integrator(system, tol=1e-8)
+    rows = it.output_rows(["d4"])
+    why = []
+    for k in cand:
+        wbar = float(br.lam[k])
+        w = wbar * system.omega_ref
+        po = shooting.periodic_orbit(system, w, br.state(k), tol=1e-10, max_iter=30,
+                                     max_relax=2)
+        if not po.converged:
+            why.append(f"w_bar {wbar:.5f}: {po.message}")
+            continue
+        r = it.run(w, 0.0, 2 * np.pi / w, po.y0, out_rows=rows)
+        if r.success and classify_regime(r.out_min[0], b) != "none":
+            return k, wbar, po, ""
+        why.append(f"w_bar {wbar:.5f}: converged to a quiet orbit")
+    return cand[0], float(br.lam[cand[0]]), None, "no impacting orbit from the HBM states (" \
+        + "; ".join(why) + ")"
 
 
 def _held(branches, y, wbar, M, tol=1e-6):

@@ -218,6 +218,21 @@ def _solve_inplace(A, B):
 
 
 @njit(cache=True)
+def _pade_part(A2, A4, A6, b, odd, w5, w6):
+    """w6 <- A6 (c13 A6 + c11 A4 + c9 A2) + c7 A6 + c5 A4 + c3 A2 + c1 I with c_k = b[k]
+    (``odd``) or b[k - 1] (the even part), the two halves of the Pade 13 polynomial."""
+    n = A2.shape[0]
+    for i in range(n):
+        for j in range(n):
+            w5[i, j] = b[12 + odd] * A6[i, j] + b[10 + odd] * A4[i, j] + b[8 + odd] * A2[i, j]
+    _matmul(A6, w5, w6)
+    for i in range(n):
+        for j in range(n):
+            w6[i, j] += b[6 + odd] * A6[i, j] + b[4 + odd] * A4[i, j] + b[2 + odd] * A2[i, j]
+        w6[i, i] += b[odd]
+
+
+@njit(cache=True)
 def _expm(A, out, w1, w2, w3, w4, w5, w6):
     """out <- exp(A): Pade 13 with scaling and squaring (Higham 2005); w1..w6 work arrays."""
     n = A.shape[0]
@@ -241,23 +256,9 @@ def _expm(A, out, w1, w2, w3, w4, w5, w6):
     _matmul(w1, w1, w2)                      # A2
     _matmul(w2, w2, w3)                      # A4
     _matmul(w3, w2, w4)                      # A6
-    for i in range(n):                       # w5 = b13 A6 + b11 A4 + b9 A2
-        for j in range(n):
-            w5[i, j] = b[13] * w4[i, j] + b[11] * w3[i, j] + b[9] * w2[i, j]
-    _matmul(w4, w5, w6)
-    for i in range(n):                       # w6 = A6 w5 + b7 A6 + b5 A4 + b3 A2 + b1 I
-        for j in range(n):
-            w6[i, j] += b[7] * w4[i, j] + b[5] * w3[i, j] + b[3] * w2[i, j]
-        w6[i, i] += b[1]
-    _matmul(w1, w6, out)                     # U = A w6
-    for i in range(n):                       # w5 = b12 A6 + b10 A4 + b8 A2
-        for j in range(n):
-            w5[i, j] = b[12] * w4[i, j] + b[10] * w3[i, j] + b[8] * w2[i, j]
-    _matmul(w4, w5, w6)
-    for i in range(n):                       # V = A6 w5 + b6 A6 + b4 A4 + b2 A2 + b0 I
-        for j in range(n):
-            w6[i, j] += b[6] * w4[i, j] + b[4] * w3[i, j] + b[2] * w2[i, j]
-        w6[i, i] += b[0]
+    _pade_part(w2, w3, w4, b, 1, w5, w6)     # the odd part's factor: U = A w6
+    _matmul(w1, w6, out)
+    _pade_part(w2, w3, w4, b, 0, w5, w6)     # the even part: V = w6
     for i in range(n):                       # (V - U) R = (V + U)
         for j in range(n):
             u, v = out[i, j], w6[i, j]

@@ -127,8 +127,8 @@ def map_figure(ds, paper=None, thresholds=None, title=None, figsize=(11.5, 5.0))
                 if "cell_method" in ds else np.zeros(regime.shape, bool))
     if ns_cells.any():
         handles.append(Line2D([], [], ls="none", marker="o", ms=3.5, mfc="white", mec="k",
-                              mew=0.5, label="cell by time integration (NS): no HBM "
-                                             "solution there is a motion"))
+                              mew=0.5, label="cell by time integration (NS): no quiet "
+                                             "HBM motion there, or an impacting solution"))
     for k, ax in enumerate(axes):
         if ns_cells.any():
             X, Y = np.meshgrid(xs, ys)

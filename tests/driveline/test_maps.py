@@ -10,7 +10,6 @@ import numpy as np
 import psutil
 import pytest
 import xarray as xr
-from distributed import Client, LocalCluster
 
 import geardyn
 from geardyn.driveline import cluster, maps
@@ -25,14 +24,6 @@ def square(x):
     if x == 3:
         raise ValueError("three is not allowed")
     return x * x
-
-
-@pytest.fixture(scope="module")
-def inproc():
-    """An in-process cluster (threads): the test's functions and counters are visible."""
-    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
-                      dashboard_address=":0") as lc, Client(lc) as c:
-        yield c
 
 
 def test_run_tasks_cache_failure_and_interrupt(tmp_path, inproc):

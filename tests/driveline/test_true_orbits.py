@@ -1,7 +1,7 @@
 """Shooting continuation of the driveline's orbits (geardyn.driveline.orbits).
 
-Case IV, zeta = 0.013. At w_bar = 0.9 the double-sided period-1 orbit (issue #13:
-delta_4 0.0553 / 0.0345 / -0.0551 mm, Floquet multiplier -1.68) and a period-2 orbit
+Case IV, zeta = 0.013. At w_bar = 0.9 the double-sided period-1 orbit
+(delta_4 0.0553 / 0.0345 / -0.0551 mm, Floquet multiplier -1.68) and a period-2 orbit
 (multiplier -3.27) are started from the states below - both found by
 ``geardyn.monodromy.periodic_orbit`` from the NS down-sweep state at 0.9
 (``simulate_sweep(p, [0.93, 0.915, 0.90], "down")``, as in tests/test_simulate.py), here
