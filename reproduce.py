@@ -29,6 +29,14 @@ next invocation resumes (complete runs are up to date). Workers exit when reprod
 dies, even by SIGKILL. Dates, wall times and cache hits go to ``<out>/run.log`` (not
 tracked); the tracked outputs change only when the results do.
 
+``--check``: the selected runs again, into a temporary folder (through the cache), compared
+with the committed outputs quantity by quantity, each within the tolerance of its kind (HBM
+values tight, NS periodic motions to the NS tolerance, chaotic motions by their statistics,
+located points to their location tolerance, claim statuses equal; wall times not compared:
+``geardyn/pipeline/check.py``). One table: what agrees, what moved within its tolerance,
+what moved beyond it; exit status 1 only for the last. CSV outputs carry 8 significant
+digits: their rounding stays a tenth of the tightest tolerance (HBM, 1e-6 of the scale).
+
 Exit status: 0 when every notebook ran and every claim check could be evaluated, even if
 some claims are *not reproduced*: that is a finding, reported as such in REPORT.md, not a
 malfunction. 1 when a notebook failed to run (an exception) or a claim check errored.
@@ -434,6 +442,17 @@ def parse_args(argv=None):
                          "from the cache unless --no-cache)")
     ap.add_argument("--strict", action="store_true",
                     help="also exit 1 when a claim measured in this run is not reproduced")
+    ap.add_argument("--check", action="store_true",
+                    help="recompute the selected runs (through the cache) into a temporary "
+                         "folder and compare them with the committed outputs (git HEAD's "
+                         "paper_figures/, or --against) quantity by quantity, each within "
+                         "the tolerance of its kind (geardyn/pipeline/check.py); prints one "
+                         "table; exit 1 when something moved beyond its tolerance; the "
+                         "output folder is not touched")
+    ap.add_argument("--against", metavar="DIR", default=None,
+                    help="with --check: the folder to compare with (default: the committed "
+                         "paper_figures/; required with --quick, whose outputs are not "
+                         "committed)")
     ap.add_argument("--progress-every", type=float, default=60.0, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.jobs < 1:
@@ -444,6 +463,13 @@ def parse_args(argv=None):
         args.runs = select_runs(args.only)
     except ValueError as exc:
         ap.error(str(exc))
+    if args.against is not None and not args.check:
+        ap.error("--against: only with --check")
+    if args.check and args.quick and args.against is None:
+        ap.error("--check --quick: the committed outputs are a full run; give --against "
+                 "the folder of a quick run")
+    if args.against is not None and not Path(args.against).is_dir():
+        ap.error(f"--against: {args.against} is not a folder")
     if not args.list:
         try:
             args.out = check_folder("--out", args.out)
@@ -474,6 +500,9 @@ def main(argv=None) -> int:
 
     def say(msg):
         print(msg, flush=True)
+
+    if args.check:
+        return check(args, say)
 
     runs, out, cache_dir = args.runs, args.out, args.cache_dir
     t_start, wall_start = time.perf_counter(), time.time()
@@ -541,6 +570,64 @@ def main(argv=None) -> int:
     for p in problems:
         print(f"FAILED: {p}", file=sys.stderr)
     return 1 if problems else 0
+
+
+def check(args, say) -> int:
+    """``--check``: the selected runs into a temporary folder (results through the cache, so
+    a check right after a full run recomputes nothing), then every result file and claim
+    status against the committed outputs, within the tolerances of
+    :mod:`geardyn.pipeline.check`. The fresh outputs are kept (and named) when something
+    moved beyond its tolerance, removed otherwise."""
+    import shutil
+    import tempfile
+
+    from geardyn.pipeline import check as chk
+    from geardyn.pipeline import report
+
+    extracted = None
+    if args.against is not None:
+        ref = Path(args.against).resolve()
+    else:
+        ref = chk.committed_outputs(ROOT)
+        if ref is None:
+            say("reproduce.py --check: not a git checkout; comparing with "
+                f"{_repr_path(args.out)} as it is")
+            ref = args.out
+        else:
+            extracted = ref.parent
+    fresh = Path(tempfile.mkdtemp(prefix="geardyn-check-"))
+    keep = False
+    try:
+        say(f"reproduce.py --check: {len(args.runs)} notebook run(s) into {fresh}, "
+            f"cache {'off' if args.no_cache else args.cache_dir}, against "
+            f"{'the committed outputs (git HEAD)' if extracted else ref}")
+        t0 = time.perf_counter()
+        results, interruption = execute_all(args.runs, fresh, args.cache_dir, args.quick,
+                                            not args.no_cache, args.jobs,
+                                            args.progress_every, say)
+        if interruption:
+            say(f"reproduce.py --check: interrupted by "
+                f"{signal.Signals(interruption['signal']).name}; nothing compared")
+            return 128 + int(interruption["signal"])
+        report.write_report(fresh, results)
+        checks, statuses = chk.compare_folders(ref, fresh, only_new=args.only is not None)
+        say(chk.table(checks, statuses))
+        broken = [i["run"] for i in results if i["status"] != "ok"]
+        bad = chk.failed(checks, statuses) or bool(broken)
+        n = {o: sum(fc.n(o) for fc in checks) for o in ("equal", "within", "beyond")}
+        say(f"reproduce.py --check: {n['equal']} quantities equal, {n['within']} moved "
+            f"within their tolerance, {n['beyond']} beyond"
+            + (f"; runs that failed: {', '.join(broken)}" if broken else "")
+            + f"; {time.perf_counter() - t0:.0f} s")
+        keep = bad
+        if bad:
+            say(f"reproduce.py --check: the fresh outputs are kept in {fresh}")
+        return 1 if bad else 0
+    finally:
+        if not keep:
+            shutil.rmtree(fresh, ignore_errors=True)
+        if extracted is not None:
+            shutil.rmtree(extracted, ignore_errors=True)
 
 
 if __name__ == "__main__":

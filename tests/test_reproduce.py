@@ -13,6 +13,7 @@ import hashlib
 import json
 import os
 import platform
+import shutil
 import signal
 import subprocess
 import sys
@@ -276,6 +277,42 @@ def test_rerun_is_up_to_date_and_git_clean(quick_run):
         text = (out / f).read_bytes()
         for p in (str(ROOT), sys.prefix, str(out)):
             assert p.encode() not in text or f.endswith(".ipynb") and str(out) == p, (f, p)
+
+
+def test_check_against_the_quick_outputs(quick_run, tmp_path):
+    """``--check`` recomputes every run (through the cache) into a temporary folder and
+    compares it with a reference, quantity by quantity: against a copy of the quick
+    outputs with one HBM value moved by 1 % and a compute time doubled, exactly the HBM
+    value is beyond its tolerance (exit 1), the time is not compared, every other file and
+    claim status agrees, and the output folder is not touched."""
+    out = quick_run["out"]
+    ref = tmp_path / "ref"
+    shutil.copytree(out, ref, ignore=shutil.ignore_patterns(".cache", ".git", ".staging"))
+    d6 = pd.read_csv(ref / "fig06.csv")
+    d6.loc[5, "d4_max"] *= 1.01
+    d6.to_csv(ref / "fig06.csv", index=False)
+    cl = json.loads((ref / "claims" / "fig03.json").read_text())
+    cl["cache"]["seconds"] *= 2
+    (ref / "claims" / "fig03.json").write_text(json.dumps(cl))
+    before = {f: _digest(f) for f in out.rglob("*") if f.is_file() and ".cache" not in f.parts}
+    proc = subprocess.run(_reproduce(out, "--check", "--against", str(ref), "--cache-dir",
+                                     str(out / ".cache")),
+                          capture_output=True, text=True, timeout=1500, cwd=ROOT)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:6]]
+            for line in proc.stdout.splitlines() if line.startswith("| ") and
+            not line.startswith("| file")}
+    assert set(rows) >= {f"{r}.csv" for r in RUN_IDS} | {f"claims/{r}.json" for r in RUN_IDS}
+    assert rows["fig06.csv"][2] == "1", rows["fig06.csv"]
+    assert {f: r for f, r in rows.items() if r[2] != "0"} == {"fig06.csv": rows["fig06.csv"]}
+    assert int(rows["claims/fig03.json"][3]) > 0                     # times: not compared
+    assert "claim statuses: 40 of 40 equal" in proc.stdout
+    assert any(line.startswith("  fig06.csv: Case I") and "d4_max" in line
+               for line in proc.stdout.splitlines()), proc.stdout
+    kept = proc.stdout.split("the fresh outputs are kept in ")[1].split()[0]
+    shutil.rmtree(kept)
+    after = {f: _digest(f) for f in out.rglob("*") if f.is_file() and ".cache" not in f.parts}
+    assert after == before
 
 
 @pytest.mark.parametrize("option, value", [

@@ -86,9 +86,18 @@ def atomic_write_json(path, obj, indent: int = 1) -> Path:
                                               allow_nan=False) + "\n")
 
 
+CSV_DIGITS = 8   # significant digits of a float in a CSV output
+
+
 def atomic_write_csv(path, df, **kw) -> Path:
-    """Write a pandas DataFrame as CSV atomically (``index=False`` unless given)."""
+    """Write a pandas DataFrame as CSV atomically (``index=False`` unless given), floats to
+    :data:`CSV_DIGITS` significant digits: the rounding (<= 5e-8 of the value) stays a
+    tenth of the tightest tolerance of a fresh run against the committed one (HBM, 1e-6 of
+    the scale: geardyn.pipeline.check).
+    More digits would only record the machine's rounding, and change the tracked file on
+    every other machine."""
     kw.setdefault("index", False)
+    kw.setdefault("float_format", f"%.{CSV_DIGITS}g")
     return atomic_write_text(path, df.to_csv(**kw))
 
 

@@ -10,12 +10,20 @@ dashed *and* faded in the same colour (so that stability is not told by line sty
 where the series differ by style; the legend names the method of the verdict, Hill for HBM
 solutions, Floquet for orbits found by shooting), and HBM points that are not orbits of the
 equations (column ``orbit`` False: the one-period shooting check fails, docs/model.md section 19)
-with grey crosses over them. A series that coincides with another is said to in the
+on a light band beneath them (:func:`mark_not_orbit`, the one marking of every HBM figure,
+curves and bifurcation diagrams alike: crosses over the points hid the curves where they
+are dense, Fig. 5). A series that coincides with another is said to in the
 legend and drawn with sparse open markers, so both show. Bifurcation diagrams use "●" for
 stable and a red "+" for unstable values (caption of Figs. 11-15); NS results use the
 markers of Fig. 3 ("○" up-sweep, "+" down-sweep), and NS points whose motion is not
-periodic (column ``motion``) are filled in the colour of their kind, chaotic in
-:data:`MOTION_COLORS` ``["chaotic"]`` (a positive largest Lyapunov exponent).
+periodic (column ``motion``) are drawn with the marker of their series in the colour of
+their kind, chaotic in :data:`MOTION_COLORS` ``["chaotic"]`` (a positive largest Lyapunov
+exponent), each with its own legend key. True periodic orbits (``line(orbits=True)``) are
+drawn above the HBM curves and dots they are read against (:data:`ZORDER`).
+
+Every legend key is built from the style of the artists it stands for (the key of the thin
+dashed unstable parts stands for every series colour and says so), and a key is added only
+when its artists are drawn.
 
 :func:`save_figure` writes ``<name>.png``, ``<name>.pdf``, ``<name>.csv`` (every plotted
 number) and ``<name>.json`` (every setting that produced the figure, plus the geardyn
@@ -64,7 +72,17 @@ COLORS = ("black", "tab:blue", "tab:red", "tab:green", "tab:purple", "tab:brown"
 BACKLASH_COLOR = "tab:olive"      # no data series uses it
 MOTION_COLORS = {"chaotic": "tab:orange", "quasi-periodic": "tab:cyan",
                  "not settled": "tab:gray"}
-NOT_ORBIT_COLOR = "0.55"
+# HBM points that are not orbits: a light band along the curve beneath every series (a
+# disc where such a point stands alone)
+NOT_ORBIT_STYLE = dict(ls="-", lw=7.0, marker="o", ms=7.0, mew=0.0, color="0.83",
+                       solid_capstyle="round", solid_joinstyle="round")
+NOT_ORBIT_LABEL = "HBM point that is not an orbit (shooting check)"
+NOT_ORBIT_GID = "not an orbit"
+NOT_ORBIT_COLOR = "0.55"          # the crosses of notebook 07's explorer
+# drawing order: the not-an-orbit band below everything (below the +-b/2 lines and the
+# grid, so it hides nothing), the true orbits above the HBM series they are read against
+ZORDER = {"not_orbit": 0.8, "backlash": 1.0, "unstable": 2.0, "hbm": 3.0,
+          "hbm_unstable_marker": 3.5, "orbit": 4.5, "ns": 5.0, "coincides": 6.0}
 UNSTABLE_LW = 0.8
 UNSTABLE_ALPHA = 0.55
 STABLE_LW = 1.5
@@ -85,6 +103,19 @@ STYLE = {
 def apply_style():
     """Set the shared rcParams (called by every figure constructor)."""
     matplotlib.rcParams.update(STYLE)
+
+
+def mark_not_orbit(ax, x, y, run=None):
+    """Mark HBM points that are not orbits of the equations on ``ax`` (:data:`NOT_ORBIT_STYLE`
+    beneath every other artist, gid :data:`NOT_ORBIT_GID`): the one marking of every HBM
+    figure, so that a reader learns it once; beneath, so that the curves stay readable.
+    ``run``: a label per point; the band joins consecutive points of the same label only
+    (one trace, one stretch of such points), so that it follows the curve."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if run is not None and x.size:
+        cut = np.flatnonzero(np.asarray(run)[1:] != np.asarray(run)[:-1]) + 1
+        x, y = np.insert(x, cut, np.nan), np.insert(y, cut, np.nan)
+    return ax.plot(x, y, zorder=ZORDER["not_orbit"], gid=NOT_ORBIT_GID, **NOT_ORBIT_STYLE)
 
 
 def _runs(mask):
@@ -138,17 +169,17 @@ class PaperFigure:
         self._handles: list = []
         self._unstable_by = set()       # the methods of the drawn "unstable" verdicts
         self._not_orbit_drawn = False
-        self._motions_drawn = set()
         self._n_lines = 0
         for ax, (_, ylabel) in zip(self.axes, PANELS):
             ax.set_ylabel(ylabel)
             for s in (+1, -1):
-                ax.axhline(0.5 * s * self.b_mm, color=BACKLASH_COLOR, lw=0.8, zorder=1)
+                ax.axhline(0.5 * s * self.b_mm, color=BACKLASH_COLOR, lw=0.8,
+                           zorder=ZORDER["backlash"])
         self.axes[-1].set_xlabel(xlabel)
         if xlim is not None:
             self.axes[-1].set_xlim(*xlim)
         if title:
-            self.fig.suptitle(title, fontsize=9)
+            self.fig.suptitle(title, fontsize=9, wrap=True)   # a long title in two lines
         self._handles.append(Line2D([], [], color=BACKLASH_COLOR, lw=0.8,
                                     label=rf"$\pm b/2$ ($\pm${0.5 * self.b_mm:g} mm)"))
 
@@ -164,16 +195,33 @@ class PaperFigure:
         d.insert(0, "series", label)
         self._series.append(d.reset_index(drop=True))
 
+    def _not_orbits(self, df, xs):
+        """:func:`mark_not_orbit` at the rows with ``orbit == False`` (None: not checked),
+        the band unbroken along consecutive such rows of one trace (``piece``, ``branch``)."""
+        if "orbit" not in df.columns:
+            return
+        bad = (df["orbit"] == False).to_numpy(bool)        # noqa: E712 (None: unchecked)
+        if bad.any():
+            run = np.cumsum(np.r_[True, ~bad[1:] | ~bad[:-1]])
+            for col in ("piece", "branch"):
+                if col in df.columns:
+                    v = df[col].to_numpy()
+                    run = run + np.cumsum(np.r_[False, v[1:] != v[:-1]]) * len(df)
+            for ax, (col, _) in zip(self.axes, PANELS):
+                mark_not_orbit(ax, xs[bad], df[col].to_numpy(float)[bad], run[bad])
+            self._not_orbit_drawn = True
+
     def line(self, df: pd.DataFrame, label: str, x: str = "wbar", ls: str = "-",
              color: str | None = None, stable: str = "stable", coincides: str | None = None,
-             stability: str = "Hill"):
+             stability: str = "Hill", orbits: bool = False):
         """A response curve in the row order of ``df`` (branch order: folds allowed).
 
         Stable parts get line key ``ls``; unstable parts (``df[stable] == False``) are thin,
         dashed and faded in the same colour; ``stability`` names the method of the verdicts
         in the legend ("Hill": HBM exponents, "Floquet": multipliers of orbits by shooting).
-        Without a ``stable`` column everything is solid. Rows with ``orbit == False`` get
-        grey crosses ("not an orbit"). With
+        Without a ``stable`` column everything is solid. Rows with ``orbit == False`` are
+        marked by :func:`mark_not_orbit`. ``orbits``: the curve is of true periodic orbits
+        (shooting), drawn above the HBM series it is compared with. With
         ``coincides`` (the label of a series drawn before) the legend says so and the
         curve is drawn with sparse open markers on top.
         """
@@ -182,6 +230,8 @@ class PaperFigure:
         if color is None:
             color = COLORS[self._n_lines % len(COLORS)]
         self._n_lines += 1
+        z_stable, z_unstable = ((ZORDER["orbit"], ZORDER["orbit"]) if orbits
+                                else (ZORDER["hbm"], ZORDER["unstable"]))
         xs = df[x].to_numpy(float)
         st = df[stable].to_numpy(bool) if stable in df.columns else np.ones(len(df), bool)
         # a table that joins several traces (column "piece") is drawn trace by trace
@@ -190,75 +240,92 @@ class PaperFigure:
         new_piece = np.r_[False, pieces[1:] != pieces[:-1]] if len(df) else np.zeros(0, bool)
         for pa, pz in _runs(new_piece.cumsum() % 2 == 1):
             runs += [(pa + a, pa + z, pz) for a, z in _runs(st[pa:pz])]
+        stable_kw = dict(ls=ls, color=color, lw=STABLE_LW)
+        unstable_kw = dict(ls=(0, (3, 2)), color=color, lw=UNSTABLE_LW, alpha=UNSTABLE_ALPHA)
         for ax, (col, _) in zip(self.axes, PANELS):
             y = df[col].to_numpy(float)
             for a, z, end in runs:
                 # extend each run by one point (within its trace) so consecutive runs join up
                 sl = slice(a, min(z + 1, end))
                 if st[a]:
-                    ax.plot(xs[sl], y[sl], ls=ls, color=color, lw=STABLE_LW, zorder=3)
+                    ax.plot(xs[sl], y[sl], zorder=z_stable, **stable_kw)
                 else:
-                    ax.plot(xs[sl], y[sl], ls=(0, (3, 2)), color=color, lw=UNSTABLE_LW,
-                            alpha=UNSTABLE_ALPHA, zorder=2)
+                    ax.plot(xs[sl], y[sl], zorder=z_unstable, **unstable_kw)
                     self._unstable_by.add(stability)
-        if "orbit" in df.columns:
-            bad = (df["orbit"] == False).to_numpy(bool)        # noqa: E712 (None: unchecked)
-            if bad.any():
-                for ax, (col, _) in zip(self.axes, PANELS):
-                    ax.plot(xs[bad], df[col].to_numpy(float)[bad], ls="none", marker="x",
-                            ms=3.0, mew=0.6, color=NOT_ORBIT_COLOR, zorder=5)
-                self._not_orbit_drawn = True
+        self._not_orbits(df, xs)
+        # the key of the style drawn: the stable one, or the unstable one if nothing is stable
+        key = stable_kw if st.any() or not len(df) else unstable_kw
         if coincides is not None:
             every = max(1, len(df) // 25)
+            marks = dict(ls="none", marker="o", ms=4.0, mfc="none", mew=0.8, color=color)
             for ax, (col, _) in zip(self.axes, PANELS):
-                ax.plot(xs[::every], df[col].to_numpy(float)[::every], ls="none", marker="o",
-                        ms=4.0, mfc="none", mew=0.8, color=color, zorder=6)
+                ax.plot(xs[::every], df[col].to_numpy(float)[::every],
+                        zorder=ZORDER["coincides"], **marks)
             label = f"{label} (coincides with {coincides})"
-            self._handles.append(Line2D([], [], ls=ls, color=color, lw=STABLE_LW, marker="o",
-                                        mfc="none", ms=4.0, label=label))
-        else:
-            self._handles.append(Line2D([], [], ls=ls, color=color, lw=STABLE_LW, label=label))
+            key = dict(key, **{k: v for k, v in marks.items() if k != "ls"})
+        self._handles.append(Line2D([], [], label=label, **key))
         self._record(df, label, "line", x)
         return self
 
     def points(self, df: pd.DataFrame, label: str, x: str = "wbar", marker: str = "o",
                color: str = "black", size: float = 4.0):
-        """Markers, e.g. NS results: ``"o"`` (open circle) up-sweep, ``"+"`` down-sweep."""
+        """Markers, e.g. NS results: ``"o"`` (open circle) up-sweep, ``"+"`` down-sweep.
+
+        Points whose ``motion`` is not "periodic" keep the marker of the series, filled in
+        the colour of their kind (:data:`MOTION_COLORS`), each kind with its own legend key."""
         open_marker = marker in ("o", "s", "^", "D")
         kw = dict(ls="none", marker=marker, ms=size, color=color, mew=0.9)
         if open_marker:
             kw["mfc"] = "none"
         motion = (df["motion"].to_numpy(object) if "motion" in df.columns
                   else np.full(len(df), "periodic", object))
-        periodic = motion == "periodic"
         xs = df[x].to_numpy(float)
-        for ax, (col, _) in zip(self.axes, PANELS):
-            y = df[col].to_numpy(float)
-            ax.plot(xs[periodic], y[periodic], zorder=4, **kw)
-            for kind, c in MOTION_COLORS.items():
-                sel = motion == kind
-                if sel.any():
-                    ax.plot(xs[sel], y[sel], zorder=4, **dict(kw, color=c, mfc=c))
-                    self._motions_drawn.add(kind)
-        self._handles.append(Line2D([], [], label=label, **kw))
+        kinds = [("periodic", kw, label)] + [
+            (kind, dict(kw, color=c, mfc=c),
+             f"{label}: {kind}" + (r" ($\lambda_1 > 0$)" if kind == "chaotic" else ""))
+            for kind, c in MOTION_COLORS.items()]
+        for kind, style, key in kinds:
+            sel = motion == kind
+            if not sel.any():
+                continue
+            for ax, (col, _) in zip(self.axes, PANELS):
+                ax.plot(xs[sel], df[col].to_numpy(float)[sel], zorder=ZORDER["ns"], **style)
+            self._handles.append(Line2D([], [], label=key, **style))
         self._record(df, label, "points", x)
         return self
 
     def bifurcation(self, df: pd.DataFrame, x: str = "ratio", stable: str = "stable",
                     label: str = "", size: float = 3.0):
-        """Bifurcation diagram: "●" stable, red "+" unstable (Figs. 11-15)."""
+        """Bifurcation diagram: "●" stable, red "+" unstable (Figs. 11-15); rows with
+        ``orbit == False`` marked by :func:`mark_not_orbit` as on every HBM curve."""
         st = df[stable].to_numpy(bool)
-        for ax, (col, _) in zip(self.axes, PANELS):
-            xs, y = df[x].to_numpy(float), df[col].to_numpy(float)
-            ax.plot(xs[st], y[st], ls="none", marker="o", ms=size, color="black", zorder=3)
-            ax.plot(xs[~st], y[~st], ls="none", marker="+", ms=size + 2, color="red",
-                    mew=0.9, zorder=4)
-        pre = f"{label}: " if label else ""
-        self._handles.append(Line2D([], [], ls="none", marker="o", ms=size, color="black",
-                                    label=pre + "stable value"))
-        self._handles.append(Line2D([], [], ls="none", marker="+", ms=size + 2, color="red",
-                                    label=pre + "unstable value (Hill)"))
+        by = str(df.attrs.get("stability", "hill")).capitalize()
+        pre = f"{label}: " if label else "HBM "
+        styles = ((st, dict(ls="none", marker="o", ms=size, color="black"), ZORDER["hbm"],
+                   f"{pre}stable value ({by})"),
+                  (~st, dict(ls="none", marker="+", ms=size + 2, color="red", mew=0.9),
+                   ZORDER["hbm_unstable_marker"], f"{pre}unstable value ({by})"))
+        xs = df[x].to_numpy(float)
+        for sel, style, z, key in styles:
+            if not sel.any():
+                continue
+            for ax, (col, _) in zip(self.axes, PANELS):
+                ax.plot(xs[sel], df[col].to_numpy(float)[sel], zorder=z, **style)
+            self._handles.append(Line2D([], [], label=key, **style))
+        self._not_orbits(df, xs)
         self._record(df, label or "bifurcation", "bifurcation", x)
+        return self
+
+    def vlines(self, xs, label: str, ls=(0, (1, 2)), color: str = "0.45"):
+        """Vertical lines at ``xs`` on every panel (e.g. the jumps of a sweep), with one legend
+        key ``label`` that names what they mark (labels written into the panels ran over the
+        curves)."""
+        kw = dict(color=color, lw=0.7, ls=ls)
+        for ax in self.axes:
+            for x in xs:
+                ax.axvline(x, zorder=ZORDER["backlash"], **kw)
+        if len(xs):
+            self._handles.append(Line2D([], [], label=label, **kw))
         return self
 
     # -------------------------------------------------------------------------- output
@@ -290,17 +357,10 @@ class PaperFigure:
         if self._unstable_by:
             by = " or ".join(m for m in ("Hill", "Floquet") if m in self._unstable_by)
             handles.append(Line2D([], [], ls=(0, (3, 2)), color="gray", lw=UNSTABLE_LW,
-                                  alpha=UNSTABLE_ALPHA, label=f"unstable ({by}), thin dashed"))
+                                  alpha=UNSTABLE_ALPHA,
+                                  label=f"unstable ({by}): thin dashed, in the curve's colour"))
         if self._not_orbit_drawn:
-            handles.append(Line2D([], [], ls="none", marker="x", ms=3.0, mew=0.6,
-                                  color=NOT_ORBIT_COLOR,
-                                  label="HBM point that is not an orbit (shooting check)"))
-        for kind in ("chaotic", "quasi-periodic", "not settled"):
-            if kind in self._motions_drawn:
-                c = MOTION_COLORS[kind]
-                handles.append(Line2D([], [], ls="none", marker="o", ms=4.0, color=c, mfc=c,
-                                      label=f"NS {kind}" + (r" ($\lambda_1 > 0$)"
-                                                            if kind == "chaotic" else "")))
+            handles.append(Line2D([], [], label=NOT_ORBIT_LABEL, **NOT_ORBIT_STYLE))
         # below the panels (keys as in the captions), so that no curve is hidden
         longest = max((len(h.get_label()) for h in handles), default=0)
         self.fig.legend(handles=handles, loc="outside lower center",

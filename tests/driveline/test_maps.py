@@ -251,7 +251,7 @@ def test_map_figure_marks_not_an_orbit_on_both_panels(small_map):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from geardyn.pipeline import mapplots
+    from geardyn.pipeline import mapplots, plotting
 
     ds, _, _ = small_map
     n = int((ds["map_category"] == "not an orbit").sum())
@@ -259,7 +259,7 @@ def test_map_figure_marks_not_an_orbit_on_both_panels(small_map):
     fig, _ = mapplots.map_figure(ds)
     try:
         for ax in fig.axes[:2]:
-            crosses = [ln for ln in ax.get_lines() if ln.get_marker() == "x"]
+            crosses = [ln for ln in ax.get_lines() if ln.get_gid() == plotting.NOT_ORBIT_GID]
             assert len(crosses) == 1 and len(crosses[0].get_xdata()) == n
     finally:
         plt.close(fig)
