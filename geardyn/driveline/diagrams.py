@@ -46,7 +46,8 @@ from .measures import REGIME_TOL, classify_regime
 from .model import Driveline
 from .parameters import Parameters
 from .response import (check_flag, check_integer, check_number, check_params,
-                       check_trace_options, steady_state)
+                       check_trace_options, check_warn, format_value, steady_state,
+                       warn_incomplete)
 
 PARAMETERS = ("T_Du", "zeta", "k_C4", "I_f", "I_ou")
 SIDES = ("above", "below")
@@ -139,7 +140,8 @@ def start_solutions(params: Parameters, wbar=0.9, nmax=6, eta=2, freq_range=(0.8
 def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_end: float,
                 wbar: float = 0.9, nmax: int = 6, eta: int = 2, freq_range=(0.8, 1.05),
                 max_legs: int = 8, max_points: int = 3000, end_starts: bool = True,
-                nt: int | None = None, stability="floquet", **options) -> pd.DataFrame:
+                nt: int | None = None, stability="floquet", warn: bool = True,
+                **options) -> pd.DataFrame:
     """Bifurcation diagram of delta_4 at fixed ``wbar`` against ``parameter``/nominal.
 
     ``parameter`` is one of ``PARAMETERS`` (T_Du, zeta, k_C4, I_f, I_ou); its nominal
@@ -169,7 +171,9 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
     ``folds`` (Hermite-refined ``ratio``),
     ``harmonics`` (rows x H x n, (nmax, eta) layout), ``frequency_branches`` (the
     frequency branches the starts came from, with stop reasons), ``params``, ``seconds``
-    (the fields of each: docs/architecture.md, "DataFrame attrs").
+    (the fields of each: docs/architecture.md, "DataFrame attrs"). An incomplete diagram
+    (``complete`` False) also warns, naming each curve end that stopped inside the range
+    and why (a UserWarning), unless ``warn=False``.
     """
     check_params(params)
     _check_parameter(parameter)
@@ -182,6 +186,7 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
     max_legs, max_points = check_integer("max_legs", max_legs), \
         check_integer("max_points", max_points, 2)
     end_starts = check_flag("end_starts", end_starts)
+    warn = check_warn(warn)
     check_trace_options(options, extra=("nt", "symmetry", "quadrature"))
     verdict = _stability.choose(stability)
     if verdict is None:
@@ -252,7 +257,39 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
         folds=folds, harmonics=a["harmonics"], lam_scale=a["lam_scale"],
         frequency_branches=freq_branches, params=params, seconds=time.perf_counter() - t0,
         options={k: v for k, v in options.items() if k != "progress"})
+    if warn and not df.attrs["complete"]:
+        warn_incomplete("bifurcation", *_incomplete_curves(df))
     return df
+
+
+def _incomplete_curves(df):
+    """(where, why) of an incomplete diagram for :func:`warn_incomplete`: each curve end
+    that stopped inside the ratio range and the stop reason of its last leg, or why no
+    curve was traced."""
+    a = df.attrs
+    lo, hi = a["ratio_range"]
+    where = (f"the {a['parameter']} diagram at w_bar = {format_value(a['wbar'])} is incomplete "
+             f"over the requested ratio {format_value(lo)} -> {format_value(hi)}")
+    if not a["curves"]:
+        notes = [f"start at ratio {format_value(s['ratio'])}: {s['note']}"
+                 for s in a["starts"] if s.get("note")]
+        notes += [f"frequency branch at ratio {format_value(f['ratio'])}: {f['stop_reason']}"
+                  for f in a["frequency_branches"] if not f["completed"]]
+        return where, "no curve was traced (" + ("; ".join(notes) or "no start solution") + ")"
+    why = []
+    for i, m in enumerate(a["curves"]):
+        if m["complete"] or m.get("covered"):
+            continue
+        name = f"curve {m['curve'] if m.get('curve') is not None else i}"
+        for k, (direction, bound) in enumerate((("down", lo), ("up", hi))):
+            legs = [g for g in m["legs"] if g["direction"] == direction]
+            if not m[f"{direction}_failed"] or not legs:
+                continue
+            end = m["ends"][k]
+            at = f" stopped at ratio = {format_value(end)}" if end is not None else \
+                " has no point"
+            why.append(f"{name} towards {format_value(bound)}{at}: {legs[-1]['stop_reason']}")
+    return where, "; ".join(why)
 
 
 def diagram_measures(params, parameter, ratios, harmonics, wbar, nmax, eta, nt=None) -> dict:

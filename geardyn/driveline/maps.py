@@ -233,8 +233,9 @@ def parameter_task(params, parameter, ratio, parameter2, ratios2, wbar, nmax=6, 
     g = grid(ratios2, "ratios2")
     opts = dict(options)
     opts.setdefault("hill_workers", 0)
+    # an incomplete diagram is the column's ``completed`` / ``reason`` (no warning in a task)
     bif = bifurcation(p1, parameter2, float(min(g[0], 1.0)), float(max(g[-1], 1.0)),
-                      wbar=wbar, nmax=nmax, eta=eta, stability=stability, **opts)
+                      wbar=wbar, nmax=nmax, eta=eta, stability=stability, warn=False, **opts)
     full = hbm.HarmonicBasis(nmax, eta)
     rbasis = full.reduced()
     rows = []

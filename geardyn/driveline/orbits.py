@@ -78,6 +78,7 @@ from geardyn.engine import orbits
 from geardyn.driveline.measures import classify_regime
 from geardyn.driveline.model import Driveline
 from geardyn.driveline.parameters import Parameters
+from geardyn.driveline.response import check_warn, format_value, warn_incomplete
 from geardyn.engine.starts import linear_start
 
 MAP_OPTIONS = dict(tol=1e-11, tangent_tol=1e-8, fd_step=1e-5, method="DP5")
@@ -241,8 +242,39 @@ def _failed(lam_col, value, reason, t0, extra_attrs):
     return df
 
 
+MAX_LISTED = 4     # incomplete branches a warning lists by name (the rest: stop_reasons)
+
+
+def _warned(df, entry, lam_col, requested, warn):
+    """``df``, after the warning of :func:`~geardyn.driveline.response.warn_incomplete`
+    when its family is incomplete (``warn``): every branch that stopped inside the
+    requested range (``lam_col`` from ... to ..., its stop reason), or why none was traced."""
+    if not warn or df.attrs["completed"]:
+        return df
+    start, end = requested
+    name = "w_bar" if lam_col == "wbar" else lam_col
+    req = f"the requested {name} {format_value(start)} -> {format_value(end)}"
+    fam = df.attrs["family"]
+    if fam is None or not fam.branches:
+        warn_incomplete(entry, f"no orbit was traced over {req}",
+                        "; ".join(df.attrs["stop_reasons"]), stacklevel=3)
+        return df
+    stopped = [br for br in fam.branches if not br.completed]
+    why = []
+    for br in stopped[:MAX_LISTED]:
+        lam = br.lam
+        span = (f"{name} {format_value(lam.min())} -> {format_value(lam.max())}" if lam.size
+                else "no point")
+        why.append(f"branch {br.id} (period {br.period}, {span}): {br.stop_reason}")
+    if len(stopped) > MAX_LISTED:
+        why.append(f"and {len(stopped) - MAX_LISTED} more (df.attrs['stop_reasons'])")
+    warn_incomplete(entry, f"{len(stopped)} of {len(fam.branches)} branches stopped inside "
+                    f"{req}", "; ".join(why), stacklevel=3)
+    return df
+
+
 # ------------------------------------------------------------------ entry points
-def orbit_response(params: Parameters, wbar_start: float, wbar_end: float,
+def orbit_response(params: Parameters, wbar_start: float, wbar_end: float, warn: bool = True,
                    **options) -> pd.DataFrame:
     """Periodic orbits of the driveline from w_bar = ``wbar_start`` to ``wbar_end`` by
     shooting continuation (module docstring), the period-doubling cascade included.
@@ -265,10 +297,16 @@ def orbit_response(params: Parameters, wbar_start: float, wbar_end: float,
     :class:`~geardyn.engine.orbits.OrbitFamily`), ``settings``, ``impacting_starts`` (each
     start taken from an impacting HBM solution: w_bar, its delta_4, whether traced, the
     branch and the stop reasons, or why not; module docstring).
+
+    ``completed`` is False when some branch stopped before leaving the range (at
+    ``max_points``, below ``ds_min``, ...) or no orbit was traced; the call then also warns
+    (a UserWarning naming each such branch, where it got to and why), unless
+    ``warn=False``.
     """
     t0 = time.perf_counter()
     if not isinstance(params, Parameters):
         raise TypeError("params: expected geardyn.Parameters (see geardyn.paper_parameters())")
+    warn = check_warn(warn)
     if "impacting_starts" in options and not isinstance(options["impacting_starts"],
                                                         (bool, np.bool_)):
         raise ValueError(f"impacting_starts: must be True or False, got "
@@ -295,7 +333,8 @@ def orbit_response(params: Parameters, wbar_start: float, wbar_end: float,
     extra = dict(settings=settings, b=float(params.b))
     y_start, why = _start_state(system, start * system.omega_ref, st, 2 * system.n)
     if y_start is None:
-        return _failed("wbar", False, why, t0, extra)
+        return _warned(_failed("wbar", False, why, t0, extra), "orbit_response", "wbar",
+                       lo_hi, warn)
     M = orbits.ShootingMap(system, tol=mo["tol"], tangent_tol=mo["tangent_tol"],
                            fd_step=mo["fd_step"], method=mo["method"], outputs=("d4",),
                            rate_frequencies=_rate_frequencies(dl), lam_name="wbar")
@@ -308,7 +347,8 @@ def orbit_response(params: Parameters, wbar_start: float, wbar_end: float,
                                           st.get("impacting_points", eng["max_points"]))
     extra["impacting_starts"] = starts
     df = _table(fam, params.b, "wbar")
-    return _finish(df, fam, "wbar", None, t0, extra)
+    return _warned(_finish(df, fam, "wbar", None, t0, extra), "orbit_response", "wbar", lo_hi,
+                   warn)
 
 
 def _impacting_families(params, system, M, fam, lo, hi, eng, points):
@@ -325,8 +365,9 @@ def _impacting_families(params, system, M, fam, lo, hi, eng, points):
         return fam, []
     # the HBM branch over the paper's range at least: a narrow range traced on its own
     # would stay on the branch it starts on and miss the impacting part across the folds
+    # (only a source of starts: how far it got shows in the starts found, no warning)
     hb = hbm_response(params, min(lo, 0.8), max(hi, 1.05), nmax=6, eta=2,
-                      stability="floquet", verify=False, measures=False)
+                      stability="floquet", verify=False, measures=False, warn=False)
     br = hb.attrs["branch"]
     lam = np.asarray(br.lam)
     imp = ((hb["regime"] != "none").to_numpy()) & (lam >= lo) & (lam <= hi)
@@ -416,7 +457,8 @@ def _held(branches, y, wbar, M, tol=1e-6):
 
 
 def orbit_bifurcation(params: Parameters, parameter: str, ratio_start: float,
-                      ratio_end: float, wbar: float = 0.9, **options) -> pd.DataFrame:
+                      ratio_end: float, wbar: float = 0.9, warn: bool = True,
+                      **options) -> pd.DataFrame:
     """Periodic orbits at fixed ``wbar`` while ``parameter`` / nominal runs from
     ``ratio_start`` to ``ratio_end`` (module docstring); ``parameter`` one of T_Du, zeta,
     k_C4, I_f, I_ou, the System rebuilt at every ratio (modal damping follows, a changed
@@ -424,11 +466,13 @@ def orbit_bifurcation(params: Parameters, parameter: str, ratio_start: float,
 
     Columns as :func:`orbit_response` with ``ratio`` and ``value`` (the parameter) in place
     of ``wbar``; ``df.attrs`` likewise (located points by ``ratio`` and ``value``) plus
-    ``parameter, nominal, wbar``.
+    ``parameter, nominal, wbar``. An incomplete family warns as in :func:`orbit_response`
+    unless ``warn=False``.
     """
     t0 = time.perf_counter()
     if not isinstance(params, Parameters):
         raise TypeError("params: expected geardyn.Parameters (see geardyn.paper_parameters())")
+    warn = check_warn(warn)
     if parameter not in PARAMETERS:
         raise ValueError(f"parameter: {parameter!r} is not one of {PARAMETERS}")
     r0 = _check_value("ratio_start", ratio_start)
@@ -457,7 +501,8 @@ def orbit_bifurcation(params: Parameters, parameter: str, ratio_start: float,
                  nominal=nominal, wbar=wbar)
     y_start, why = _start_state(sys0, wbar * sys0.omega_ref, st, 2 * sys0.n)
     if y_start is None:
-        return _failed("ratio", True, why, t0, extra)
+        return _warned(_failed("ratio", True, why, t0, extra), "orbit_bifurcation", "ratio",
+                       (r0, r1), warn)
     M = orbits.ShootingMap(system_of=system_of, wbar=wbar, tol=mo["tol"],
                            tangent_tol=mo["tangent_tol"], fd_step=mo["fd_step"],
                            method=mo["method"], outputs=("d4",), lam_name="ratio",
@@ -470,4 +515,5 @@ def orbit_bifurcation(params: Parameters, parameter: str, ratio_start: float,
     def value_of(r):
         return float(r) * nominal
     df = _table(fam, params.b, "ratio", value_of)
-    return _finish(df, fam, "ratio", value_of, t0, extra)
+    return _warned(_finish(df, fam, "ratio", value_of, t0, extra), "orbit_bifurcation",
+                   "ratio", (r0, r1), warn)

@@ -38,6 +38,7 @@ import dataclasses
 import math
 import numbers
 import time
+import warnings
 
 import numpy as np
 import pandas as pd
@@ -91,6 +92,47 @@ def check_flag(name, v) -> bool:
     if not isinstance(v, (bool, np.bool_)):
         raise ValueError(f"{name}: must be True or False, got {v!r}")
     return bool(v)
+
+
+def check_warn(warn) -> bool:
+    """The ``warn`` argument of the tracing entry points (True or False, else a
+    ValueError naming ``warn``)."""
+    return check_flag("warn", warn)
+
+
+# ------------------------------------------------------------- incomplete results
+# A traced branch, diagram or family that does not cover the requested range is returned
+# as far as it got (its attrs say so); the entry point also warns, unless ``warn=False``.
+# One implementation for all of them: :func:`warn_incomplete`.
+def format_value(v) -> str:
+    """A parameter value (w_bar, ratio) as the incompleteness warnings print it."""
+    return f"{float(v):.5g}"
+
+
+def stopped_at(name, lam, start, end, what="the branch") -> str:
+    """Where a trace from ``start`` towards ``end`` stopped, in words: the furthest
+    ``lam`` it reached towards ``end`` of the requested range, and where it ended when
+    that is elsewhere (a branch that turned back)."""
+    lam = np.asarray(lam, float).ravel()
+    req = f"{format_value(start)} -> {format_value(end)}"
+    if not lam.size:
+        return f"{what} has no point of the requested {name} {req}"
+    far = float(lam.max() if end > start else lam.min())
+    if lam[-1] == far:
+        return f"{what} stopped at {name} = {format_value(far)} of the requested {req}"
+    return (f"{what} reached {name} = {format_value(far)} of the requested {req} and ended "
+            f"at {name} = {format_value(lam[-1])}")
+
+
+def warn_incomplete(entry, where, why, stacklevel=2) -> None:
+    """The warning of an incomplete result: a UserWarning ``"<entry>: <where>: <why>"``.
+
+    ``entry`` names the public function, ``where`` says how far the result got (e.g.
+    :func:`stopped_at`), ``why`` is the tracer's stop reason. ``stacklevel`` is counted
+    from the function that calls this, as :func:`warnings.warn` counts it (2, for an entry
+    point calling it directly: the user's line that called the entry point)."""
+    warnings.warn(f"{entry}: {where}: {why} (the result holds what was traced; "
+                  "warn=False silences this warning)", UserWarning, stacklevel=stacklevel + 1)
 
 
 def check_params(params, allow_system=False):
@@ -204,7 +246,7 @@ def _mu_max(br, i):
 
 
 def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability="floquet",
-                 verify=True, measures=True, **options):
+                 verify=True, measures=True, warn=True, **options):
     """HBM branch of the driveline from w_bar_start to w_bar_end: DataFrame (branch order).
 
     Columns ``wbar, d4_max, d4_mean, d4_min`` (mm), ``regime``, ``stable`` (the verdict
@@ -217,7 +259,8 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
     ``measures=False``). The Branch
     (harmonics, ``time(i, "d4")``) is in ``df.attrs["branch"]``; ``df.attrs["completed"]`` is
     False, with ``df.attrs["stop_reason"]``, if the range was not covered (every attr:
-    docs/architecture.md, "DataFrame attrs").
+    docs/architecture.md, "DataFrame attrs"); the call then also warns (a UserWarning
+    naming where the branch stopped and why) unless ``warn=False``.
 
     ``stability``: ``"floquet"`` (the default; True means it too) - the multipliers of the
     HBM solution's linearisation, converged in time (:mod:`geardyn.engine.floquet`) - or
@@ -250,6 +293,7 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
     if not (isinstance(verify, bool) or (isinstance(verify, str) and verify == "nearest")):
         raise ValueError(f"verify: False, True or 'nearest', got {verify!r}")
     measures = check_flag("measures", measures)
+    warn = check_warn(warn)
     check_trace_options(options)
     sys = Driveline(params).system()
     br = solve_and_continue(sys, wbar_start, wbar_end, nmax=nmax, eta=eta,
@@ -261,6 +305,9 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
                                 verify=verify, stability=stability.name if stability else False,
                                 params=params.as_dict(), **{k: v for k, v in options.items()
                                                             if k != "progress"})
+    if warn and not br.completed:
+        warn_incomplete("hbm_response", stopped_at("w_bar", br.lam, wbar_start, wbar_end),
+                        br.stop_reason)
     return df
 
 
@@ -312,13 +359,16 @@ def sweep_path(lam, stable, direction):
 
 
 def hbm_sweep(params, wbar_start=0.8, wbar_end=1.05, direction="up", nmax=6, eta=2,
-              response=None, **options):
+              response=None, warn=True, **options):
     """What a slow frequency sweep follows, from the HBM branch (see module docstring).
 
     ``direction="up"`` sweeps from min(w_start, w_end) to the max, ``"down"`` the other way;
     ``response`` may pass a :func:`hbm_response` table traced in that direction to reuse it.
     Returns a DataFrame like :func:`hbm_response`, monotonic in w_bar, plus ``jump`` and
-    ``branch_index`` (row of the response table).
+    ``branch_index`` (row of the response table). A sweep read off a branch that did not
+    cover the range (``attrs["completed"]`` False, traced here or passed as ``response``)
+    warns, as :func:`hbm_response` does, unless ``warn=False``; a sweep that ends because
+    the branch loses stability (``attrs["sweep_end"]``) is a result, not a warning.
     """
     if not isinstance(direction, str) or direction not in ("up", "down"):
         raise ValueError(f"direction: must be 'up' or 'down', got {direction!r}")
@@ -331,6 +381,7 @@ def hbm_sweep(params, wbar_start=0.8, wbar_end=1.05, direction="up", nmax=6, eta
                                  or not {"wbar", "stable"} <= set(response.columns)):
         raise ValueError("response: must be a table of hbm_response() (traced in the sweep "
                          f"direction), got {type(response).__name__}")
+    warn = check_warn(warn)
     lo, hi = sorted((wbar_start, wbar_end))
     start, end = (lo, hi) if direction == "up" else (hi, lo)
     if response is None:
@@ -338,7 +389,8 @@ def hbm_sweep(params, wbar_start=0.8, wbar_end=1.05, direction="up", nmax=6, eta
         if not _stability.choose(options["stability"]):
             raise ValueError("stability: a sweep needs a stability verdict at every point, "
                              "got False")
-        response = hbm_response(params, start, end, nmax=nmax, eta=eta, **options)
+        # the sweep warns for its branch itself (below), once
+        response = hbm_response(params, start, end, nmax=nmax, eta=eta, warn=False, **options)
     df = response
     if not len(df):
         raise ValueError(f"wbar_start, wbar_end: the HBM branch of the sweep has no point "
@@ -360,6 +412,12 @@ def hbm_sweep(params, wbar_start=0.8, wbar_end=1.05, direction="up", nmax=6, eta
             f"the sweep stops at w_bar={df['wbar'].iloc[last]:.5f}: the branch loses stability "
             "there and no stable part of the traced branch continues the sweep (a period "
             "doubling or a branch not traced)")
+    if warn and not df.attrs.get("completed", True):
+        br = df.attrs.get("branch")
+        lam = br.lam if br is not None else df["wbar"].to_numpy(float)
+        warn_incomplete("hbm_sweep", stopped_at("w_bar", lam, start, end,
+                                                "the HBM branch of the sweep"),
+                        df.attrs.get("stop_reason", "no reason given"))
     return out
 
 

@@ -44,8 +44,9 @@ def test_rewind_rescues_a_branch_that_stops_at_ds_min():
     turns the branch within 1e-5 of arclength; with the rewinds off the trace stops there,
     with them (default) it completes, and the rewinds are listed."""
     p = geardyn.paper_parameters(case="III", zeta=0.02)
-    stuck = geardyn.hbm_response(p, 0.80, 1.05, nmax=6, eta=2, nt=512, stability=False,
-                                 max_rewinds=0)
+    with pytest.warns(UserWarning, match=r"^hbm_response: .* step size below ds_min"):
+        stuck = geardyn.hbm_response(p, 0.80, 1.05, nmax=6, eta=2, nt=512, stability=False,
+                                     max_rewinds=0)
     assert not stuck.attrs["completed"] and "ds_min" in stuck.attrs["stop_reason"]
     lam_stuck = stuck.attrs["branch"].lam[-1]
     done = geardyn.hbm_response(p, 0.80, 1.05, nmax=6, eta=2, nt=512, stability=False)

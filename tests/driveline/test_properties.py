@@ -87,7 +87,9 @@ def test_case_any_value(case):
 
 
 # ------------------------------------------------------------------------ entry points
-HBM = dict(wbar_start=0.8, wbar_end=0.801, nmax=1, eta=1, stability=False, max_points=3)
+# (three points do not reach wbar_end: warn=False, the warning is tested elsewhere)
+HBM = dict(wbar_start=0.8, wbar_end=0.801, nmax=1, eta=1, stability=False, max_points=3,
+           warn=False)
 
 
 @FEW
@@ -102,7 +104,7 @@ def test_hbm_response_numeric_arguments(arg, value):
 
 @FEW
 @given(arg=st.sampled_from(["stability", "verify", "quadrature", "symmetry", "progress",
-                            "nt", "X0"]), value=values)
+                            "nt", "X0", "warn"]), value=values)
 def test_hbm_response_other_arguments(arg, value):
     _check(lambda: geardyn.hbm_response(P, **dict(HBM, **{arg: value})), (arg,))
 
@@ -116,10 +118,11 @@ def test_misspelt_solver_options_are_named(name, value):
 
 
 @FEW
-@given(arg=st.sampled_from(["wbar_start", "wbar_end", "direction", "response"]),
+@given(arg=st.sampled_from(["wbar_start", "wbar_end", "direction", "response", "warn"]),
        value=st.one_of(not_positive, values))
 def test_hbm_sweep_arguments(arg, value):
-    kw = dict(wbar_start=0.8, wbar_end=0.801, direction="up", nmax=1, eta=1, max_points=3)
+    kw = dict(wbar_start=0.8, wbar_end=0.801, direction="up", nmax=1, eta=1, max_points=3,
+              warn=False)
     kw[arg] = value
     _check(lambda: geardyn.hbm_sweep(P, **kw), (arg,))
 
@@ -161,10 +164,10 @@ def test_simulate_sweep_arguments(arg, value):
 @FEW
 @given(arg=st.sampled_from(["parameter", "ratio_start", "ratio_end", "wbar", "nmax", "eta",
                             "freq_range", "max_legs", "max_points", "end_starts", "ds_max",
-                            "tol"]),
+                            "tol", "warn"]),
        value=not_positive)
 def test_bifurcation_arguments_refused_before_any_work(arg, value):
-    if arg == "end_starts" and isinstance(value, bool):
+    if arg in ("end_starts", "warn") and isinstance(value, bool):
         return   # valid: a whole diagram, not an input check
     kw = dict(parameter="T_Du", ratio_start=0.9, ratio_end=1.1)
     kw[arg] = value

@@ -110,7 +110,7 @@ def test_multipliers_against_finite_difference_monodromy():
     """The multipliers of a branch point against the eigenvalues of the central-difference
     Jacobian of the shooting map (plain integrations at 1e-12, steps 1e-4 x scale: the
     map is smooth to ~5e-11 there, so the differences carry ~1e-6 of noise)."""
-    df = orbit_response(P, 0.9, 0.9001, y0=Y_DOUBLE, switch=False, max_points=2)
+    df = orbit_response(P, 0.9, 0.9001, y0=Y_DOUBLE, switch=False, max_points=2, warn=False)
     y = np.array(df.state.iloc[0])
     M = ob.ShootingMap(S, tol=1e-12)
     sc = rk.state_scale(S, 0.9 * S.omega_ref)
@@ -161,7 +161,8 @@ def test_orbit_bifurcation_in_k_C4():
 
 
 def test_failed_start_is_reported():
-    df = orbit_response(P, 0.9, 0.91, y0=Y_DOUBLE * 1.5, start_max_iter=1)
+    with pytest.warns(UserWarning, match="^orbit_response: no orbit was traced"):
+        df = orbit_response(P, 0.9, 0.91, y0=Y_DOUBLE * 1.5, start_max_iter=1)
     assert len(df) == 0 and not df.attrs["completed"]
     assert df.attrs["stop_reasons"][0].startswith("no period-1 orbit found")
 
@@ -209,7 +210,7 @@ def test_response_holds_the_impacting_family():
     trace from the range's end stays quiet, and the double-sided period-1 family (delta_4
     ~ +-0.055 mm, a multiplier ~ -1.7 at 0.9, unstable) comes from the HBM start, as a
     branch of its own; without the impacting starts it is missing."""
-    kw = dict(max_points=6, switch=False, impacting_points=8)
+    kw = dict(max_points=6, switch=False, impacting_points=8, warn=False)   # traces cut short
     df = orbit_response(P, 0.895, 0.905, **kw)
     starts = df.attrs["impacting_starts"]
     assert starts and any(s["traced"] for s in starts), starts
