@@ -160,7 +160,7 @@ RUNS = (
                                                map_options={"stability": "floquet"},
                                                n_ratios=11, n_wbar=26, quick_n_ratios=3,
                                                quick_n_wbar=4),
-        ("fig_map_t_du_auto",), 4.0, ("fig_map_T_Du_auto.nc",
+        ("fig_map_t_du_auto",), 14.0, ("fig_map_T_Du_auto.nc",
                                       "fig_map_T_Du_auto_thresholds.csv")),
 )
 

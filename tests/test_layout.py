@@ -94,3 +94,13 @@ def test_kernel_cache_purge_covers_every_kernel_module():
                if "@njit" in f.read_text() or "ExternalFunction" in f.read_text()
                or "namedtuple(" in f.read_text()}
     assert kernels <= set(geardyn.KERNEL_MODULES), kernels - set(geardyn.KERNEL_MODULES)
+
+
+@pytest.mark.parametrize("layer", LAYERS)
+def test_each_layer_docstring_lists_its_modules(layer):
+    """A reader opening a layer's ``__init__`` finds every module of it named there."""
+    import importlib
+    doc = importlib.import_module(f"geardyn.{layer}").__doc__ or ""
+    modules = sorted(p.stem for p in (PKG / layer).glob("*.py") if p.stem != "__init__")
+    missing = [m for m in modules if f"``{m}``" not in doc]
+    assert not missing, f"geardyn/{layer}/__init__.py does not name {missing}"

@@ -5,8 +5,12 @@
 ``newton`` (Newton, compiled HBM Newton, the fixed-frequency solve, the tangent),
 ``hill`` (Hill's Floquet exponents), ``floquet`` (the converged time-domain multipliers of an
 HBM solution's linearisation), ``stability`` (the one seam choosing between them),
-``continuation`` (tracer, options, Branch), ``starts``
-(static equilibrium, linear guesses), ``rk`` (Runge-Kutta), ``steady`` (steady-state
-detection), ``shooting`` (monodromy, periodic orbits, the HBM return check), ``curves``
-(solution curves in a parameter, folds).
+``continuation`` (tracer, options, Branch), ``locate`` (events located on a branch:
+folds, stability changes), ``switching`` (branch switching at period doublings of HBM
+branches), ``starts`` (static equilibrium, linear guesses), ``rk`` (Runge-Kutta),
+``steady`` (steady-state detection), ``lyapunov`` (the largest Lyapunov exponent of a
+motion), ``energy`` (the energy balance of a motion), ``shooting``
+(monodromy, periodic orbits, the HBM return check), ``orbits`` (shooting continuation of
+periodic orbits, their bifurcations and cascades), ``curves`` (solution curves in a
+parameter, folds).
 """

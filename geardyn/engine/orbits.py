@@ -85,35 +85,12 @@ the chain PD_1, the first PD on its child, ...; delta_k = (lam_k - lam_{k-1}) /
 (lam_{k+1} - lam_k) (:func:`feigenbaum_ratios`). The stated spacing: the cascade is
 followed until the next doubling lies closer than ``cascade_spacing`` to the previous
 one - at 1e-6 the located values (bounds <= 1e-8 on the driveline, 1e-12 on maps) still
-give each ratio to better than 2 %. Measured (tests, and benchmarks/bench_orbits.py):
-Hénon b = 0.3, doublings to period 256 (a = 0.3675, 0.9125, 1.025855405, 1.051125662,
-1.056563758, 1.057730840, 1.057980893, 1.058034452, 1.058045923): delta = 4.8079, 4.4857,
-4.6469, 4.6596, 4.6673, 4.6688, 4.6691; the quadratic map (b = 0) to period 64: 4.2337,
-4.5515, 4.6458, 4.6639, 4.6681 - towards Feigenbaum's 4.669202 (Feigenbaum 1978).
+give each ratio to better than 2 % (the measured ratios on the Henon and quadratic
+maps: docs/results.md, "True orbits").
 
-Single or multiple shooting. Measured on the driveline (Case IV, zeta = 0.013;
-benchmarks/bench_orbits.py, section F) in the scaled variables of the continuation.
-Along the period-1 branch from w_bar = 0.80 (no impact, the fold at 0.91959, the
-single-sided middle branch) the condition number of the Newton matrix Phi - I has median
-5.7e2 and 90 % quantile 2.1e4; it grows without bound only at folds (a multiplier +1 is
-what a fold is: 1.5e10 at the located folds), where the bordered arclength matrix
-[[Phi - I, G], [t^T]] stays at 1.5e3 (median 4.4e2, max 2.3e3 along the branch); along the
-double-sided orbits through w_bar = 0.9: median 1.5e3, bordered <= 1.0e4. The stiff mesh
-modes (1.85 and 4.49 kHz against an excitation of ~55 Hz) do not make Phi large: they are
-damped (zeta per mode) and contribute the multipliers exp(-zeta w_r T) ~ 0.06 and 0.001,
-so there is no transient growth to speak of - the scaled |Phi|_2 is 7.4 (no impact) and
-18 (double-sided), no segment map of the multiple-shooting splits below exceeds 46.
-Multiple shooting with m = 2, 4, 8 equal segments (the block-cyclic Newton matrix of
-:func:`multiple_shooting_matrix`, same scaling) is worse conditioned, not better:
-99 / 233 / 565 against 69 for single shooting at the no-impact orbit, 2.5e3 / 1.1e4 /
-4.5e4 against 9.7e2 at the double-sided one - with m times the unknowns and the same
-integration work. Multiple shooting pays when |Phi| over a period is huge (unstable fast
-modes, long periods); here it is not. The engine therefore uses single shooting: one
-integration (with tangents when derivatives are asked for) per evaluation and an n x n
-(bordered: n + 1) linear system. The bordered matrix is singular only at branch points:
-at the first point of a switched branch (the PD point, where the period-2p map has the
-multiplier +1 in the direction of the new branch; 3e6 seen there), which the switch
-steps off at once.
+Single shooting, not multiple: on the driveline the stiff mesh modes are damped, so Phi
+over a period is small (scaled norm 7-18) and multiple shooting is worse conditioned, with
+m times the unknowns (measured: docs/results.md, "True orbits"; benchmarks/bench_orbits.py).
 """
 from __future__ import annotations
 
