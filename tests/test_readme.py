@@ -190,13 +190,18 @@ def untimed(text: str) -> list[str]:
             and not (MACHINE.search(u) and LOAD.search(u) and not NO_LOAD.search(u))]
 
 
-def runs_problems(text: str, n_runs: int) -> list[str]:
-    problems = []
-    value = fact(text, "runs")
+def fact_problems(text: str, name: str, expected, source: str) -> list[str]:
+    """The facts row ``name`` against the value ``source`` gives (``expected``)."""
+    value = fact(text, name)
     if value is None:
-        problems.append("no facts row 'runs' (a table under '## Facts')")
-    elif value != str(n_runs):
-        problems.append(f"facts: runs = {value!r}, but reproduce.RUNS has {n_runs}")
+        return [f"no facts row '{name}' (a table under '## Facts')"]
+    if value != str(expected):
+        return [f"facts: {name} = {value!r}, but {source} {expected}"]
+    return []
+
+
+def runs_problems(text: str, n_runs: int) -> list[str]:
+    problems = fact_problems(text, "runs", n_runs, "reproduce.RUNS has")
     for m in re.finditer(r"(?<![\w.])(\d+)\s+(?:notebook\s+)?runs?\b", text):
         if int(m.group(1)) != n_runs:
             problems.append(f"{m.group(0)!r}: reproduce.RUNS has {n_runs} runs")
@@ -204,13 +209,7 @@ def runs_problems(text: str, n_runs: int) -> list[str]:
 
 
 def suite_problems(text: str, n_tests: int) -> list[str]:
-    problems = []
-    value = fact(text, "tests")
-    if value is None:
-        problems.append("no facts row 'tests' (a table under '## Facts')")
-    elif value != str(n_tests):
-        problems.append(f"facts: tests = {value!r}, but pytest collects {n_tests}")
-    return problems
+    return fact_problems(text, "tests", n_tests, "pytest collects")
 
 
 def claims_problems(readme: str, results: str, report_text: str, not_reproduced: set) -> list:
