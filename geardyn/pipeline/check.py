@@ -91,7 +91,8 @@ JSON_KINDS = {"code_version": "provenance", "pipeline_version": "provenance",
               "message": "narrative", "beyond_the_paper": "chaotic",
               "true_orbits": "orbit", "cross_check": "chaotic", "ns_scan": "chaotic",
               "computed": "timing", "created": "timing", "stop_reasons": "narrative",
-              "stop_reason": "narrative", "reason": "narrative"}
+              "stop_reason": "narrative", "reason": "narrative",
+              "markdown": "narrative"}     # a table rendered as text (its data: the outputs)
 JSON_FILE_KINDS = {"timing.json": "timing"}     # whole files of machine facts
 NOT_COMPARED_SUFFIXES = {".png": "figure drawn from the compared data",
                          ".pdf": "figure drawn from the compared data",
@@ -124,6 +125,15 @@ class FileCheck:
 
     def n(self, outcome: str) -> int:
         return sum(v for (k, o), v in self.counts.items() if o == outcome)
+
+
+def _named_kind(name: str, table: dict) -> str | None:
+    """The kind a key or column name sets: from ``table``, or timing for any name that
+    holds seconds (``seconds``, ``compute_seconds``, ``hbm_seconds`` ...)."""
+    kind = table.get(name)
+    if kind is None and "seconds" in name:
+        kind = "timing"
+    return kind
 
 
 def _short(v) -> str:
@@ -196,7 +206,7 @@ def compare_json(fc: FileCheck, a, b, kind: str = "exact", where: str = "",
             number_kind = "hbm" if "Floquet" in src or "HBM" in src else _physical_kind(src)
         for k in sorted(set(a) | set(b)):
             w = f"{where}.{k}" if where else str(k)
-            sub = JSON_KINDS.get(k)
+            sub = _named_kind(str(k), JSON_KINDS)
             nk = number_kind if sub is None else sub
             if k not in a or k not in b:
                 if TOLERANCES[nk].rel is None:
@@ -335,7 +345,7 @@ def compare_csv(fc: FileCheck, ra: pd.DataFrame, rb: pd.DataFrame, file: str) ->
         for c in ra.columns:
             if c in keys:
                 continue
-            ck = CSV_KINDS.get(c)
+            ck = _named_kind(str(c), CSV_KINDS)
             if ck is not None and TOLERANCES[ck].rel is None:
                 fc.add(ck, "not compared")
                 continue

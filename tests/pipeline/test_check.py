@@ -152,3 +152,24 @@ def test_the_table_names_what_moved(tmp_path):
     for kind in check.TOLERANCES:
         assert f"  {kind}" in text
     shutil.rmtree(tmp_path / "new")
+
+
+def test_any_seconds_field_is_a_machine_fact(tmp_path):
+    """Wall times under any name (a CSV column ``seconds``, a JSON ``compute_seconds``) and
+    tables rendered as text are not compared: on another installation they moved by 20-40 %
+    while every number they sit beside was equal."""
+    fc = check.FileCheck("x.json")
+    check.compare_json(fc, {"settings": {"compute_seconds": 54.9, "points": 904},
+                            "tables": [{"markdown": "| a | 1.3 s |"}]},
+                       {"settings": {"compute_seconds": 34.8, "points": 904},
+                        "tables": [{"markdown": "| a | 1.1 s |"}]})
+    assert fc.n("beyond") == 0 and fc.counts[("timing", "not compared")] == 1
+    assert fc.counts[("narrative", "not compared")] == 1 and fc.n("equal") == 1
+    a = pd.DataFrame({"N_max": [1, 3], "seconds": [1.36, 1.03], "d4": [0.05, 0.06]})
+    b = a.assign(seconds=[1.06, 0.76])
+    fc = check.FileCheck("c.csv")
+    check.compare_csv(fc, a, b, "c.csv")
+    assert fc.n("beyond") == 0 and fc.counts[("timing", "not compared")] == 1
+    fc = check.FileCheck("c.csv")
+    check.compare_csv(fc, a, b.assign(d4=[0.05, 0.07]), "c.csv")
+    assert fc.n("beyond") == 1
