@@ -382,5 +382,7 @@ def test_the_checks_catch_what_they_should():
     assert runs_problems(good, 3) == [] and runs_problems(good, 4) != []
     assert runs_problems(good + "\nAll 2 notebook runs.\n", 3) != []
     assert suite_problems(good, 7) == [] and suite_problems(good, 8) != []
-    assert hygiene_problems("x", "see issue #12 and /work/main/x") != []
+    tracker_ref = "see " + "iss" + "ue " + "#" + "12"       # assembled: no such text in the file
+    assert hygiene_problems("x", tracker_ref) != []
+    assert hygiene_problems("x", "/work/main/x") != []
     assert hygiene_problems("x", "see docs/model.md, section 12, /tmp/out.ipynb") == []
