@@ -249,10 +249,10 @@ def compare_json(fc: FileCheck, a, b, kind: str = "exact", where: str = "",
 
 
 # -------------------------------------------------------------------------------- CSV
-def _row_kinds(df: pd.DataFrame, file: str) -> np.ndarray:
+def _row_kinds(df: pd.DataFrame) -> np.ndarray:
     """The kind of each row's numbers: chaotic / ns by the NS motion it records, orbit for
-    the true periodic orbits, hbm otherwise; an auto map's NS cells and every NS cell of
-    an NS map are chaotic (a rattle power to its interval)."""
+    the true periodic orbits, hbm otherwise; a map's cells by the method that gave them
+    (``cell_method``: an NS cell's rattle power is a statistic to its interval)."""
     n = len(df)
     kinds = np.full(n, "hbm", dtype=object)
     series = df["series"].astype(str) if "series" in df else pd.Series([""] * n)
@@ -266,8 +266,8 @@ def _row_kinds(df: pd.DataFrame, file: str) -> np.ndarray:
     chaotic = motion.isin(["chaotic"]).to_numpy() | ~df.get(
         "converged", pd.Series([True] * n)).fillna(True).astype(bool).to_numpy()
     kinds[chaotic & (kinds == "ns")] = "chaotic"
-    if "_auto" in file or "_ns" in file:                      # maps computed by NS
-        kinds[:] = "chaotic"
+    if "cell_method" in df:                                   # a map: NS cells
+        kinds[(df["cell_method"] == "ns").to_numpy()] = "chaotic"
     return kinds
 
 
@@ -312,7 +312,7 @@ def _to_polyline(p: np.ndarray, q: np.ndarray) -> float:
     return float(best.max())
 
 
-def compare_csv(fc: FileCheck, ra: pd.DataFrame, rb: pd.DataFrame, file: str) -> None:
+def compare_csv(fc: FileCheck, ra: pd.DataFrame, rb: pd.DataFrame) -> None:
     """Series by series (the group columns present); rows element-wise when both have the
     same rows, else each numeric column as a curve over ``x``; time histories (a ``t (s)``
     column) by their statistics per panel."""
@@ -325,7 +325,7 @@ def compare_csv(fc: FileCheck, ra: pd.DataFrame, rb: pd.DataFrame, file: str) ->
     if "t (s)" in ra:
         return _compare_histories(fc, ra, rb)
     keys = [c for c in GROUP_COLUMNS if c in ra]
-    ka, kb = _row_kinds(ra, file), _row_kinds(rb, file)
+    ka, kb = _row_kinds(ra), _row_kinds(rb)
     ra, rb = ra.copy(), rb.copy()
     for c in keys:                       # group labels as text: NaN as "", 1.0 as "1"
         ra[c], rb[c] = ra[c].map(_label), rb[c].map(_label)
@@ -479,7 +479,7 @@ def compare_file(ref: Path, new: Path, rel: str) -> FileCheck:
         fc.notes.append(NOT_COMPARED_SUFFIXES[suffix])
         return fc
     if suffix == ".csv":
-        compare_csv(fc, pd.read_csv(ref), pd.read_csv(new), rel)
+        compare_csv(fc, pd.read_csv(ref), pd.read_csv(new))
     elif suffix == ".json":
         kind = JSON_FILE_KINDS.get(Path(rel).name, "hbm")
         compare_json(fc, json.loads(ref.read_text(encoding="utf-8")),

@@ -8,7 +8,7 @@ ratio) for a two-parameter map:
   solution) or "chaotic" for an NS motion with a positive Lyapunov exponent
   (``map_category``); hatched where solutions coexist (``coexistence``: two or more stable
   HBM solutions, or NS up- and down-sweeps on different motions); crosses
-  (:data:`NOT_ORBIT_STYLE`: black with a white edge, visible on every colour) where
+  (:data:`NOT_ORBIT_CELL_STYLE`: black with a white edge, visible on every colour) where
   the regime-defining HBM solution is not an orbit of the equations (its one-period
   return residual above the map's ``orbit_threshold``, docs/model.md section 19);
 * (b) the **rattle power** ``rattle_power_max`` (W, log scale; cells without impacts in
@@ -55,7 +55,7 @@ REGIME_LABELS = {"none": "no impact", "single": "single-sided impacts",
 PAPER_COLOR = "tab:cyan"
 # not an orbit: a filled cross, black with a white edge, so that it shows on the light
 # and the dark cells alike (grey crosses vanished on the dark rattle-power cells)
-NOT_ORBIT_STYLE = dict(ls="none", marker="X", ms=3.2, mfc="black", mec="white", mew=0.35)
+NOT_ORBIT_CELL_STYLE = dict(ls="none", marker="X", ms=3.2, mfc="black", mec="white", mew=0.35)
 NS_CELL_STYLE = dict(ls="none", marker="o", ms=2.4, mfc="white", mec="k", mew=0.4)
 THRESHOLD_STYLE = dict(color="white", lw=1.0,
                        path_effects=[patheffects.Stroke(linewidth=2.4, foreground="k"),
@@ -78,12 +78,16 @@ def _second(ds):
 
 
 def map_table(ds) -> pd.DataFrame:
-    """Every plotted cell: ratio, value, the second coordinate, and the map variables."""
+    """Every plotted cell: ratio, value, the second coordinate, the map variables, and the
+    method that gave the cell (``cell_method``: hbm or ns; a map of one method says it for
+    every cell), which also tells a check of a fresh run what kind of number each is."""
     x = _second(ds)
     cols = ["map_regime", "map_category", "coexistence", "n_solutions", "n_stable",
             "impact_energy_max", "rattle_power_max"]
     df = ds[cols].transpose("ratio", x).to_dataframe().reset_index()
-    return df[["ratio", "value", x] + cols]
+    df["cell_method"] = (ds["cell_method"].transpose("ratio", x).values.ravel()
+                         if "cell_method" in ds else ds.attrs.get("method", "hbm"))
+    return df[["ratio", "value", x] + cols + ["cell_method"]]
 
 
 def map_figure(ds, paper=None, thresholds=None, title=None, figsize=(11.5, 5.0)):
@@ -148,7 +152,7 @@ def map_figure(ds, paper=None, thresholds=None, title=None, figsize=(11.5, 5.0))
         handles.append(Line2D([], [], label="HBM solution not an orbit (return residual > "
                                             f"{ds.attrs.get('orbit_threshold', '')}): not a "
                                             "motion's rattle power",
-                              **NOT_ORBIT_STYLE))
+                              **NOT_ORBIT_CELL_STYLE))
     ns_cells = (ds["cell_method"].transpose("ratio", x).values == "ns"
                 if "cell_method" in ds else np.zeros(regime.shape, bool))
     if ns_cells.any():
@@ -178,7 +182,7 @@ def map_figure(ds, paper=None, thresholds=None, title=None, figsize=(11.5, 5.0))
             ax.plot(X[ns_cells], Y[ns_cells], zorder=4, **NS_CELL_STYLE)
         if notorbit.any():   # on both panels: such a cell's rattle power is not a motion's
             ax.plot(X[notorbit], Y[notorbit], zorder=4, gid=plotting.NOT_ORBIT_GID,
-                    **NOT_ORBIT_STYLE)
+                    **NOT_ORBIT_CELL_STYLE)
         if coex.any():
             ax.pcolor(xe, ye, np.ma.masked_where(~coex, np.ones(coex.shape)), hatch="////",
                       facecolor="none", edgecolor="k", lw=0.0, alpha=0.6)

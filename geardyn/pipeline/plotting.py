@@ -78,7 +78,6 @@ NOT_ORBIT_STYLE = dict(ls="-", lw=7.0, marker="o", ms=7.0, mew=0.0, color="0.83"
                        solid_capstyle="round", solid_joinstyle="round")
 NOT_ORBIT_LABEL = "HBM point that is not an orbit (shooting check)"
 NOT_ORBIT_GID = "not an orbit"
-NOT_ORBIT_COLOR = "0.55"          # the crosses of notebook 07's explorer
 # drawing order: the not-an-orbit band below everything (below the +-b/2 lines and the
 # grid, so it hides nothing), the true orbits above the HBM series they are read against
 ZORDER = {"not_orbit": 0.8, "backlash": 1.0, "unstable": 2.0, "hbm": 3.0,

@@ -168,8 +168,21 @@ def test_any_seconds_field_is_a_machine_fact(tmp_path):
     a = pd.DataFrame({"N_max": [1, 3], "seconds": [1.36, 1.03], "d4": [0.05, 0.06]})
     b = a.assign(seconds=[1.06, 0.76])
     fc = check.FileCheck("c.csv")
-    check.compare_csv(fc, a, b, "c.csv")
+    check.compare_csv(fc, a, b)
     assert fc.n("beyond") == 0 and fc.counts[("timing", "not compared")] == 1
     fc = check.FileCheck("c.csv")
-    check.compare_csv(fc, a, b.assign(d4=[0.05, 0.07]), "c.csv")
+    check.compare_csv(fc, a, b.assign(d4=[0.05, 0.07]))
     assert fc.n("beyond") == 1
+
+
+def test_a_map_cell_is_judged_by_the_method_that_gave_it():
+    """An auto map's table says per cell which method gave it: an NS cell's rattle power (a
+    statistic to its interval) 5 % off is within, an HBM cell's 1 % off is beyond."""
+    a = pd.DataFrame({"ratio": [0.5, 0.5], "wbar": [0.9, 0.91], "map_regime": ["double"] * 2,
+                      "rattle_power_max": [2.0, 0.02], "cell_method": ["ns", "hbm"]})
+    fc = check.FileCheck("m.csv")
+    check.compare_csv(fc, a, a.assign(rattle_power_max=[2.1, 0.02]))
+    assert fc.counts.get(("chaotic", "within"), 0) == 1 and fc.n("beyond") == 0
+    fc = check.FileCheck("m.csv")
+    check.compare_csv(fc, a, a.assign(rattle_power_max=[2.0, 0.0202]))
+    assert fc.counts.get(("hbm", "beyond"), 0) == 1
