@@ -31,7 +31,7 @@ import numpy as np
 
 import geardyn
 from geardyn.engine import rk, shooting
-from geardyn.driveline.orbits import _rate_frequencies, orbit_response
+from geardyn.driveline.orbits import orbit_response
 from geardyn.engine import orbits as ob
 from geardyn.driveline.response import simulate_sweep
 
@@ -211,7 +211,7 @@ def main():
     conditioning_rows("B (0.80 -> 1.00 from the linear start)", dfB)
     conditioning_rows("D (through the double-sided orbit)", dfD)
     conditioning_rows("E (cascade)", dfE)
-    M = ob.ShootingMap(S, rate_frequencies=_rate_frequencies(dl))
+    M = ob.ShootingMap(S, rate_frequencies=dl.rate_frequencies())
     pick = [("no impact", dfB.iloc[(dfB.wbar - 0.85).abs().argmin()]),
             ("double-sided", r0)]
     single = dfB[(dfB.regime == "single")]

@@ -5,7 +5,8 @@ Three layers, each importing only the ones below it (docs/architecture.md):
 * :mod:`geardyn.engine` - the generic solvers on a system M x'' + C x' + K x +
   W^T f(W x, W x') = F(t): force laws, HBM residual, Newton, Hill, continuation, starts,
   Runge-Kutta, steady state, shooting, parameter curves;
-* :mod:`geardyn.driveline` - the paper's 6-DOF driveline: parameters and tables, model,
+* :mod:`geardyn.driveline` - drivelines: the model seam and the description files a user
+  writes (the paper's 6-DOF driveline and a spur gear pair ship), parameters and tables,
   measures (regimes, impacts, vibro-impact energy), frequency responses (HBM and NS),
   bifurcation diagrams and thresholds, rattle maps on dask.distributed;
 * :mod:`geardyn.pipeline` - the reproduction: claims, report, plotting, tables, cache and
@@ -66,6 +67,7 @@ _purge_stale_kernel_caches()
 
 from .driveline.parameters import Parameters, paper_parameters, load_tables  # noqa: E402
 from .driveline.model import Driveline  # noqa: E402
+from .driveline.description import load_driveline, driveline_file  # noqa: E402
 from .engine.system import System, make_system  # noqa: E402
 from .engine.continuation import solve_and_continue, continue_parameter, Branch  # noqa: E402
 from .driveline.response import hbm_response, hbm_sweep, simulate, simulate_sweep  # noqa: E402
@@ -74,7 +76,8 @@ from .driveline.maps import rattle_map  # noqa: E402
 from .driveline.orbits import orbit_response, orbit_bifurcation  # noqa: E402
 
 from ._version import __version__  # noqa: E402  (the package metadata)
-__all__ = ["Parameters", "paper_parameters", "load_tables", "Driveline", "System",
+__all__ = ["Parameters", "paper_parameters", "load_tables", "Driveline",
+           "load_driveline", "driveline_file", "System",
            "make_system", "solve_and_continue", "continue_parameter", "Branch",
            "hbm_response", "hbm_sweep", "simulate", "simulate_sweep", "bifurcation",
            "thresholds", "rattle_map", "orbit_response", "orbit_bifurcation"]

@@ -1,13 +1,13 @@
 """Bifurcation diagrams of the driveline at a fixed frequency (Section 5, Figs. 11-15).
 
 At w_bar = 0.9 the HBM equations R(X; p) = 0 are continued in one model parameter p,
-given as the ratio to its nominal value (T_Du/T_Dun, zeta/zeta_n, k_C4/k_C4n, I_f/I_fn,
-I_ou/I_oun), by the generic :func:`geardyn.engine.curves.parameter_diagram`. The System at
-each ratio is rebuilt from the changed :class:`~geardyn.driveline.parameters.Parameters`
-by :class:`~geardyn.driveline.model.Driveline`: the modal damping
+given as the ratio to its nominal value (the paper's T_Du/T_Dun, zeta/zeta_n, k_C4/k_C4n,
+I_f/I_fn, I_ou/I_oun; any named parameter of a model, :mod:`geardyn.driveline.model`), by
+the generic :func:`geardyn.engine.curves.parameter_diagram`. The System at each ratio is
+rebuilt by the model's :meth:`~geardyn.driveline.model.Driveline.at`: the modal damping
 C = M Phi diag(2 zeta w_r) Phi^T M follows the changed linearised system (docs/model.md,
 section 9), and a changed T_Du re-closes the load balance through T_DVE2 (docs/model.md,
-section 10). Stability is Hill's.
+section 10). Stability is the chosen verdict (``stability``, Floquet's by default).
 
 Starts (:func:`start_solutions`): every coexisting solution at the nominal parameters,
 i.e. every crossing of w_bar by the frequency branch traced over ``freq_range`` (default
@@ -43,12 +43,13 @@ from ..engine.curves import (bases, check_range, count_solutions, is_stable, out
 from ..engine.newton import solve_fixed
 from . import impacts as _impacts
 from .measures import REGIME_TOL, classify_regime
-from .model import Driveline
+from .model import Driveline, as_model
 from .parameters import Parameters
 from .response import (check_flag, check_integer, check_number, check_params,
                        check_trace_options, check_warn, format_value, steady_state,
                        warn_incomplete)
 
+# the paper's parameters of Figs. 12-15 and the maps (any named parameter of a model works)
 PARAMETERS = ("T_Du", "zeta", "k_C4", "I_f", "I_ou")
 SIDES = ("above", "below")
 
@@ -57,9 +58,12 @@ COLUMNS = ("ratio", "d4_max", "d4_mean", "d4_min", "stable", "regime", "branch",
 
 
 # ----------------------------------------------------------------------------- inputs
-def _check_parameter(parameter):
-    if not isinstance(parameter, str) or parameter not in PARAMETERS:
-        raise ValueError(f"parameter: {parameter!r} is not one of {PARAMETERS}")
+def _check_parameter(params, parameter, name="parameter"):
+    """``parameter`` must be a named scalar parameter of the model of ``params``."""
+    try:
+        as_model(params).value(parameter)
+    except ValueError as exc:
+        raise ValueError(f"{name}: {str(exc).split(': ', 1)[1]}") from None
 
 
 def _check_freq_range(freq_range):
@@ -81,23 +85,24 @@ def _check_side(side):
                          f"threshold is read on), got {side!r}")
 
 
-def nominal_value(params: Parameters, parameter: str) -> float:
-    """The nominal value of ``parameter`` in ``params`` (the ratio's denominator)."""
-    _check_parameter(parameter)
-    return float(params.k_C4 if parameter == "k_C4" else getattr(params, parameter))
+def nominal_value(params, parameter: str) -> float:
+    """The nominal value of ``parameter`` in the model of ``params`` (the ratio's
+    denominator)."""
+    return as_model(params).value(parameter)
 
 
-def parameters_at(params: Parameters, parameter: str, ratio: float) -> Parameters:
-    """``params`` with ``parameter`` set to ``ratio`` times its nominal value."""
-    return params.replace(**{parameter: float(ratio) * nominal_value(params, parameter)})
+def parameters_at(params, parameter: str, ratio: float) -> Driveline:
+    """The model of ``params`` with ``parameter`` set to ``ratio`` times its nominal value."""
+    model = as_model(params)
+    return model.at(parameter, float(ratio) * model.value(parameter))
 
 
-def system_of_ratio(params: Parameters, parameter: str):
+def system_of_ratio(params, parameter: str):
     """ratio -> reduced driveline System with the changed parameter (modal damping rebuilt)."""
-    _check_parameter(parameter)
+    _check_parameter(params, parameter)
 
     def system_of(ratio):
-        return Driveline(parameters_at(params, parameter, ratio)).system()
+        return parameters_at(params, parameter, ratio).system()
     return system_of
 
 
@@ -111,7 +116,7 @@ def start_solutions(params: Parameters, wbar=0.9, nmax=6, eta=2, freq_range=(0.8
     frequency-branch segment), sorted by d4 peak-to-peak; crossings whose Newton failed
     come last with ``X = None`` and ``failed`` (the reason).
     """
-    sys = Driveline(params).system()
+    sys = as_model(params).system()
     fb = solve_and_continue(sys, freq_range[0], freq_range[1], nmax=nmax, eta=eta, nt=nt,
                             stability=stability, **options)
     lam = np.asarray(fb.lam)
@@ -131,7 +136,7 @@ def start_solutions(params: Parameters, wbar=0.9, nmax=6, eta=2, freq_range=(0.8
             continue     # two crossings that refine to one solution (next to a fold)
         st, _ = is_stable(sys, fb.basis, X, w, stability)
         ok.append(dict(Xb=X, X=hbm.to_full(X, fb.requested) if fb.reduced else X.copy(),
-                       d4=output_stats(sys, fb.basis, X, "d4", 1e3), stable=bool(st),
+                       d4=output_stats(sys, fb.basis, X, sys.observed, 1e3), stable=bool(st),
                        crossing=i))
     ok.sort(key=lambda s: s["d4"][0] - s["d4"][2])
     return ok + failed, fb
@@ -144,7 +149,9 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
                 **options) -> pd.DataFrame:
     """Bifurcation diagram of delta_4 at fixed ``wbar`` against ``parameter``/nominal.
 
-    ``parameter`` is one of ``PARAMETERS`` (T_Du, zeta, k_C4, I_f, I_ou); its nominal
+    ``params``: the paper's Parameters or any Driveline (:mod:`geardyn.driveline.model`);
+    ``parameter`` any of its named scalar parameters (the paper's figures use T_Du, zeta,
+    k_C4, I_f, I_ou; a described driveline's are ``"<entry>.<field>"``); its nominal
     value is the one in ``params`` (the paper's: 7.2 N m, 0.013, 1838 N m/rad, 0.138 and
     5.23e-4 kg m^2). [ratio_start, ratio_end] must contain 1. ``freq_range``: the
     frequency branch on which the nominal solutions are found. ``end_starts``: also take
@@ -175,8 +182,8 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
     (``complete`` False) also warns, naming each curve end that stopped inside the range
     and why (a UserWarning), unless ``warn=False``.
     """
-    check_params(params)
-    _check_parameter(parameter)
+    model = check_params(params)
+    _check_parameter(model, parameter)
     check_range(ratio_start, ratio_end, 1.0, names=("ratio_start", "ratio_end"))
     if ratio_start <= 0:
         raise ValueError(f"ratio_start: must be a positive ratio, got {ratio_start!r}")
@@ -217,7 +224,8 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
     ok = [(r, s) for r, s in origin if s["X"] is not None]
     d = parameter_diagram(system_of_ratio(params, parameter),
                           [s["X"] for r, s in ok if r == 1.0], 1.0, lo, hi, wbar, nmax, eta,
-                          output="d4", scale=1e3, max_legs=max_legs, max_points=max_points,
+                          output=model.observable, scale=1e3, max_legs=max_legs,
+                          max_points=max_points,
                           param_name="ratio", nt=nt,
                           more_starts=[(r, s["X"]) for r, s in ok if r != 1.0],
                           stability=verdict, **options)
@@ -226,7 +234,7 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
         "ratio": d["p"].to_numpy(float), "d4_max": d["max"].to_numpy(float),
         "d4_mean": d["mean"].to_numpy(float), "d4_min": d["min"].to_numpy(float),
         "stable": d["stable"].to_numpy(bool),
-        "regime": [classify_regime(v * 1e-3, params.b) for v in d["min"].to_numpy(float)],
+        "regime": [classify_regime(v * 1e-3, model.b) for v in d["min"].to_numpy(float)],
         "branch": d["branch"].to_numpy(int), "curve": d["curve"].to_numpy(int),
         "fold": d["fold"].to_numpy(bool), "value": d["p"].to_numpy(float) * nominal,
         "leg": d["leg"].to_numpy(object),
@@ -252,7 +260,7 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
     df.attrs.update(
         parameter=parameter, nominal=nominal, wbar=float(wbar), nmax=int(nmax),
         eta=int(eta), nt=nt, stability=verdict.name, ratio_range=(lo, hi),
-        b=float(params.b), starts=start_info,
+        b=float(model.b), starts=start_info,
         curves=a["curves"], complete=a["complete"], stop_reasons=a["stop_reasons"],
         folds=folds, harmonics=a["harmonics"], lam_scale=a["lam_scale"],
         frequency_branches=freq_branches, params=params, seconds=time.perf_counter() - t0,
@@ -299,9 +307,9 @@ def diagram_measures(params, parameter, ratios, harmonics, wbar, nmax, eta, nt=N
     full = bases(nmax, eta, nt)[1]
     rows = []
     for r, X in zip(ratios, harmonics):
-        dl = Driveline(parameters_at(params, parameter, r))
+        dl = parameters_at(params, parameter, r)
         rows.append(_impacts.full_layout_measures(dl.system(), full, X, wbar * dl.omega_n,
-                                                  dl.params.b, dl.mesh_mass))
+                                                  dl.b, dl.mesh_mass))
     return {k: np.array([row[k] for row in rows], float) for k in _impacts.COLUMNS}
 
 
@@ -403,7 +411,7 @@ def _locate_impact_end(df, r_lin, limit_mm):
         if not res.converged:
             raise _NotLocated
         E = basis.synthesis(2 * np.pi * np.arange(1024) / 1024)
-        return refined_extreme(1e3 * (Xb @ sys.output("d4")), E, -1.0) - limit_mm
+        return refined_extreme(1e3 * (Xb @ sys.output(sys.observed)), E, -1.0) - limit_mm
 
     try:
         gj, gk = g(xj), g(xk)
@@ -460,7 +468,8 @@ def thresholds(df: pd.DataFrame, side: str, parameter: str | None = None) -> dic
         raise TypeError(f"df: expected the table of geardyn.bifurcation(), got "
                         f"{type(df).__name__}")
     parameter = parameter or df.attrs.get("parameter")
-    _check_parameter(parameter)
+    if not isinstance(parameter, str):
+        raise ValueError(f"parameter: must name the diagram's parameter, got {parameter!r}")
     _check_side(side)
     if df.empty:
         raise ValueError("df: the diagram has no points")
@@ -545,7 +554,7 @@ def hbm_solutions_at(df: pd.DataFrame, ratio: float, params: Parameters | None =
     """
     params = params if params is not None else df.attrs["params"]
     parameter = df.attrs["parameter"]
-    sys = Driveline(parameters_at(params, parameter, ratio)).system()
+    sys = parameters_at(params, parameter, ratio).system()
     w = df.attrs["wbar"] * sys.omega_ref
     bases_ = bases(df.attrs["nmax"], df.attrs["eta"], df.attrs.get("nt"))
     H = df.attrs["harmonics"]
@@ -563,7 +572,7 @@ def hbm_solutions_at(df: pd.DataFrame, ratio: float, params: Parameters | None =
             continue
         st, _ = is_stable(sys, basis, X, w, df.attrs.get("stability", "floquet"))
         out.append(dict(branch=s["branch"], converged=True, X=Xf,
-                        d4=output_stats(sys, basis, X, "d4", 1e3), stable=bool(st),
+                        d4=output_stats(sys, basis, X, sys.observed, 1e3), stable=bool(st),
                         state=hbm.start_state(basis, X, w)))
     ok = sorted((o for o in out if o["converged"]), key=lambda o: o["d4"][0] - o["d4"][2])
     return ok + [o for o in out if not o["converged"]]

@@ -65,9 +65,10 @@ def _element_columns(system, elements):
     return out
 
 
-def gear_element(system, output="d4"):
-    """Index of the gear element acting on ``output`` (the unloaded mesh), or None."""
-    c = system.outputs.get(output)
+def gear_element(system, output=None):
+    """Index of the gear element acting on ``output`` (default: the system's observed
+    output, the paper's unloaded mesh), or None."""
+    c = system.outputs.get(output or system.observed)
     if c is None:
         return None
     for e in range(system.n_el):
@@ -77,7 +78,7 @@ def gear_element(system, output="d4"):
 
 
 def motion_measures(system, t, w, x, xd, b, m_eq=None, periods=1, periodic=True, xdd=None,
-                    output="d4") -> dict:
+                    output=None) -> dict:
     """The :data:`COLUMNS` of a sampled motion (per excitation period; module docstring).
 
     ``t`` (N,) uniform times over ``periods`` excitation periods of 2 pi / ``w``;
@@ -88,6 +89,7 @@ def motion_measures(system, t, w, x, xd, b, m_eq=None, periods=1, periodic=True,
     The element works are sorted by law: clutch -> ``dissipated_clutch``, gear meshes ->
     ``dissipated_mesh``.
     """
+    output = output or system.observed
     c = system.output(output)
     if m_eq is None:
         e = gear_element(system, output)

@@ -76,7 +76,7 @@ class _D4:
 
     def __init__(self, br):
         self.loc = Locator(br)
-        self.vec = br.system.output("d4")
+        self.vec = br.system.output(br.system.observed)
         self.E = br.basis.synthesis(2 * np.pi * np.arange(N_SAMPLES) / N_SAMPLES)
         self._stable = {}
 

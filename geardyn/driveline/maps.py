@@ -67,11 +67,10 @@ from ..engine.newton import solve_fixed
 from ..engine.shooting import ORBIT_RESIDUAL, return_residual
 from . import impacts as _impacts
 from .cluster import TaskResult, run_tasks
-from .diagrams import (LAND_TOL_MM, PARAMETERS, bifurcation, hbm_solutions_at, nominal_value,
-                       parameters_at)
+from .diagrams import (LAND_TOL_MM, _check_parameter, bifurcation, hbm_solutions_at,
+                       nominal_value, parameters_at)
 from .measures import classify_regime
-from .model import Driveline
-from .parameters import Parameters
+from .model import as_model
 from .response import simulate_sweep, steady_state
 
 # The map's return check integrates at this tolerance: 3x faster than the 1e-8 of
@@ -108,17 +107,12 @@ def grid(spec, name, positive=True) -> np.ndarray:
     return g
 
 
-def _check_parameter(name, parameter):
-    if parameter not in PARAMETERS:
-        raise ValueError(f"{name}: {parameter!r} is not one of {PARAMETERS}")
-
-
 # ----------------------------------------------------------------- HBM point values
 def _point_values(sys, basis, X, wbar, b, m_eq, verify, stability="floquet"):
     """Every per-solution value of the map at one refined HBM solution."""
     w = wbar * sys.omega_ref
     st, _ = curves.is_stable(sys, basis, X, w, stability)
-    d4 = curves.output_stats(sys, basis, X, "d4", 1e3)
+    d4 = curves.output_stats(sys, basis, X, sys.observed, 1e3)
     row = dict(d4_max=d4[0], d4_mean=d4[1], d4_min=d4[2],
                regime=classify_regime(d4[2] * 1e-3, b), stable=float(bool(st)))
     row.update(_impacts.hbm_measures(sys, basis, X, w, b, m_eq))
@@ -170,8 +164,7 @@ def frequency_task(params, parameter, ratio, wbar, nmax=6, eta=2, verify=True,
     0: one thread per task). Returns plain arrays (cacheable); with ``harmonics`` also
     ``X`` (n_grid, n_solutions, H, n) in the (nmax, eta) layout, NaN-padded."""
     t0 = time.perf_counter()
-    p = parameters_at(params, parameter, ratio) if parameter else params
-    dl = Driveline(p)
+    dl = parameters_at(params, parameter, ratio) if parameter else as_model(params)
     sys = dl.system()
     g = grid(wbar, "wbar")
     opts = dict(options)
@@ -197,7 +190,7 @@ def frequency_task(params, parameter, ratio, wbar, nmax=6, eta=2, verify=True,
             if any(curves.same(sys, Xf, s[0]) for s in sols):
                 continue
             sols.append((Xf, br.basis, X))
-        pts = [dict(_point_values(sys, basis, X, gi, p.b, dl.mesh_mass, verify, stability),
+        pts = [dict(_point_values(sys, basis, X, gi, dl.b, dl.mesh_mass, verify, stability),
                     X=Xf)
                for Xf, basis, X in sols]
         pts.sort(key=lambda r: r["d4_max"] - r["d4_min"])
@@ -240,8 +233,7 @@ def parameter_task(params, parameter, ratio, parameter2, ratios2, wbar, nmax=6, 
     rbasis = full.reduced()
     rows = []
     for r2 in g:
-        p2 = parameters_at(p1, parameter2, r2)
-        dl = Driveline(p2)
+        p2 = dl = parameters_at(p1, parameter2, r2)
         sys = dl.system()
         pts = []
         for s in hbm_solutions_at(bif, r2, p1):
@@ -324,7 +316,7 @@ def auto_frequency_task(params, parameter, ratio, wbar, nmax=6, eta=2, stability
     col = frequency_task(params, parameter, ratio, wbar, nmax, eta, verify=True,
                          harmonics=True, stability=stability, **options)
     p = parameters_at(params, parameter, ratio) if parameter else params
-    sys = Driveline(p).system()
+    sys = as_model(p).system()
     g = grid(wbar, "wbar")
     full = hbm.HarmonicBasis(nmax, eta)
     motion = (col["stable"] == 1.0) & (col["orbit"] == 1.0)
@@ -636,7 +628,8 @@ def rattle_map(params, wbar=(0.80, 1.05, 101), parameter="T_Du", ratios=(0.5, 2.
                method="auto", parameter2=None, ratios2=None, client=None, n_workers=None,
                cache=None, progress=True, path=None, nmax=6, eta=2, verify=True,
                on_result=None, stability="floquet", **options):
-    """A rattle map of ``params`` (module docstring) as an :class:`xarray.Dataset`.
+    """A rattle map of ``params`` (the paper's Parameters or any Driveline, module docstring)
+    as an :class:`xarray.Dataset`.
 
     ``wbar``: the frequency grid, ``(lo, hi, n)`` or values - or one w_bar for a
     two-parameter map; ``parameter`` and ``ratios`` (``(lo, hi, m)`` or values): the
@@ -654,18 +647,17 @@ def rattle_map(params, wbar=(0.80, 1.05, 101), parameter="T_Du", ratios=(0.5, 2.
     :class:`geardyn.pipeline.files.Cache` (resume after an interrupt); ``path``: also
     write the map as NetCDF there (:func:`save_map`).
     """
-    if not isinstance(params, Parameters):
-        raise TypeError("params: expected geardyn.Parameters (see geardyn.paper_parameters())")
+    model = as_model(params)
     if method not in METHODS:
         raise ValueError(f"method: must be one of {METHODS}, got {method!r}")
     verdict = _stability.choose(stability)
     if verdict is None:
         raise ValueError("stability: a map needs a verdict ('floquet' or 'hill'), got False")
-    _check_parameter("parameter", parameter)
+    _check_parameter(model, parameter)
     r = grid(ratios, "ratios")
     two = parameter2 is not None
     if two:
-        _check_parameter("parameter2", parameter2)
+        _check_parameter(model, parameter2, "parameter2")
         if parameter2 == parameter:
             raise ValueError("parameter2: must differ from parameter")
         if ratios2 is None:
@@ -720,10 +712,10 @@ def rattle_map(params, wbar=(0.80, 1.05, 101), parameter="T_Du", ratios=(0.5, 2.
     attrs = dict(parameter=parameter, nominal=nominal_value(params, parameter),
                  method=method, nmax=int(nmax), eta=int(eta), verify=int(bool(verify)),
                  stability=verdict.name if method != "ns" else "",
-                 orbit_threshold=ORBIT_RESIDUAL, b=float(params.b),
+                 orbit_threshold=ORBIT_RESIDUAL, b=float(model.b),
                  wall_seconds=time.perf_counter() - t0, geardyn_version=__version__,
                  settings=json.dumps(_jsonable(dict(options=options,
-                                                     params=params.as_dict())),
+                                                     params=model.describe())),
                                      sort_keys=True))
     if two:
         attrs.update(parameter2=parameter2, nominal2=nominal_value(params, parameter2),

@@ -72,11 +72,11 @@ import numpy as np
 import pandas as pd
 
 from geardyn.engine import shooting
-from geardyn.driveline.diagrams import (PARAMETERS, nominal_value, parameters_at,
-                                 system_of_ratio)
+from geardyn.driveline.diagrams import (_check_parameter, nominal_value, parameters_at,
+                                        system_of_ratio)
 from geardyn.engine import orbits
 from geardyn.driveline.measures import classify_regime
-from geardyn.driveline.model import Driveline
+from geardyn.driveline.model import as_model
 from geardyn.driveline.parameters import Parameters
 from geardyn.driveline.response import check_warn, format_value, warn_incomplete
 from geardyn.engine.starts import linear_start
@@ -132,13 +132,6 @@ def _check_value(name, v, positive=True):
     return float(v)
 
 
-def _rate_frequencies(dl: Driveline) -> np.ndarray:
-    """Characteristic rates of the 5 coordinates (module docstring): the lowest mesh mode
-    for rho_u and rho_e, none (the excitation frequency) for the others."""
-    f4 = 2 * np.pi * dl.natural_frequencies()[3]
-    return np.array([0.0, 0.0, f4, f4, 0.0])
-
-
 def _start_state(system, w, st, n2):
     """The start orbit's state: (y, None) or (None, reason)."""
     y0 = st.get("y0")
@@ -161,11 +154,17 @@ def _start_state(system, w, st, n2):
 
 
 # ------------------------------------------------------------------------- tables
+def _observed(extra):
+    """The (min, max, mean) the shooting map recorded: it records one output, the model's
+    observed contact (delta_4 in the paper's model)."""
+    return next(iter(extra.values()), None) if extra else None
+
+
 def _table(fam, b, lam_col, value_of=None):
     rows = []
     for br in fam.branches:
         for q in br.points:
-            d4 = q.extra.get("d4", (np.nan, np.nan, np.nan))
+            d4 = _observed(q.extra) or (np.nan, np.nan, np.nan)
             row = {lam_col: float(q.lam)}
             if value_of is not None:
                 row["value"] = value_of(q.lam)
@@ -196,8 +195,8 @@ def _event_record(ev, lam_col, value_of=None):
         d["multiplier"] = complex(ev["multiplier"])
     if "multipliers" in ev:
         d["multipliers"] = [complex(m) for m in ev["multipliers"]]
-    if "d4" in ev.get("extra", {}):
-        mn, mx, mean = ev["extra"]["d4"]
+    if _observed(ev.get("extra")) is not None:
+        mn, mx, mean = _observed(ev["extra"])
         d.update(d4_max=mx * 1e3, d4_mean=mean * 1e3, d4_min=mn * 1e3)
     for k in ("smooth", "jump", "defect", "switched", "child", "switch_note", "joined",
               "angle", "modulus"):
@@ -304,8 +303,7 @@ def orbit_response(params: Parameters, wbar_start: float, wbar_end: float, warn:
     ``warn=False``.
     """
     t0 = time.perf_counter()
-    if not isinstance(params, Parameters):
-        raise TypeError("params: expected geardyn.Parameters (see geardyn.paper_parameters())")
+    dl = as_model(params)
     warn = check_warn(warn)
     if "impacting_starts" in options and not isinstance(options["impacting_starts"],
                                                         (bool, np.bool_)):
@@ -324,29 +322,29 @@ def orbit_response(params: Parameters, wbar_start: float, wbar_end: float, warn:
     if not lo <= start <= hi:
         raise ValueError(f"start: {start} lies outside the range [{lo}, {hi}]")
     period = st.get("period", 1)
-    dl = Driveline(params)
     system = dl.system()
     settings = dict(wbar_start=float(wbar_start), wbar_end=float(wbar_end), start=start,
                     impacting_starts=bool(st.get("impacting_starts", True)) and "y0" not in st,
                     map=mo, options={k: v for k, v in eng.items() if k != "progress"},
-                    params=params.as_dict())
-    extra = dict(settings=settings, b=float(params.b))
+                    params=dl.describe())
+    extra = dict(settings=settings, b=float(dl.b))
     y_start, why = _start_state(system, start * system.omega_ref, st, 2 * system.n)
     if y_start is None:
         return _warned(_failed("wbar", False, why, t0, extra), "orbit_response", "wbar",
                        lo_hi, warn)
     M = orbits.ShootingMap(system, tol=mo["tol"], tangent_tol=mo["tangent_tol"],
-                           fd_step=mo["fd_step"], method=mo["method"], outputs=("d4",),
-                           rate_frequencies=_rate_frequencies(dl), lam_name="wbar")
+                           fd_step=mo["fd_step"], method=mo["method"],
+                           outputs=(system.observed,), rate_frequencies=dl.rate_frequencies(),
+                           lam_name="wbar")
     end = lo_hi[1] if start != lo_hi[1] else lo_hi[0]
     fam = orbits.continue_orbits(M, y_start, start, end, period=period, lam_range=(lo, hi),
                                  **eng)
     starts = []
     if st.get("impacting_starts", True) and "y0" not in st:
-        fam, starts = _impacting_families(params, system, M, fam, lo, hi, eng,
+        fam, starts = _impacting_families(dl, system, M, fam, lo, hi, eng,
                                           st.get("impacting_points", eng["max_points"]))
     extra["impacting_starts"] = starts
-    df = _table(fam, params.b, "wbar")
+    df = _table(fam, dl.b, "wbar")
     return _warned(_finish(df, fam, "wbar", None, t0, extra), "orbit_response", "wbar", lo_hi,
                    warn)
 
@@ -425,7 +423,7 @@ def _impacting_orbit(system, br, hb, run, b, tries=9):
     step = max(1, (j - i + 1) // tries)
     cand = [k for k in order if (k - i) % step == 0][:tries] or [order[0]]
     it = rk.Integrator(system, tol=1e-8)
-    rows = it.output_rows(["d4"])
+    rows = it.output_rows([system.observed])
     why = []
     for k in cand:
         wbar = float(br.lam[k])
@@ -460,8 +458,9 @@ def orbit_bifurcation(params: Parameters, parameter: str, ratio_start: float,
                       ratio_end: float, wbar: float = 0.9, warn: bool = True,
                       **options) -> pd.DataFrame:
     """Periodic orbits at fixed ``wbar`` while ``parameter`` / nominal runs from
-    ``ratio_start`` to ``ratio_end`` (module docstring); ``parameter`` one of T_Du, zeta,
-    k_C4, I_f, I_ou, the System rebuilt at every ratio (modal damping follows, a changed
+    ``ratio_start`` to ``ratio_end`` (module docstring); ``parameter`` any named parameter
+    of the model (the paper's figures: T_Du, zeta, k_C4, I_f, I_ou), the System rebuilt at
+    every ratio (modal damping follows, a changed
     T_Du re-closes the load balance), w = wbar * w_n of the changed parameters.
 
     Columns as :func:`orbit_response` with ``ratio`` and ``value`` (the parameter) in place
@@ -470,11 +469,9 @@ def orbit_bifurcation(params: Parameters, parameter: str, ratio_start: float,
     unless ``warn=False``.
     """
     t0 = time.perf_counter()
-    if not isinstance(params, Parameters):
-        raise TypeError("params: expected geardyn.Parameters (see geardyn.paper_parameters())")
+    model = as_model(params)
     warn = check_warn(warn)
-    if parameter not in PARAMETERS:
-        raise ValueError(f"parameter: {parameter!r} is not one of {PARAMETERS}")
+    _check_parameter(model, parameter)
     r0 = _check_value("ratio_start", ratio_start)
     r1 = _check_value("ratio_end", ratio_end)
     if r0 == r1:
@@ -496,8 +493,8 @@ def orbit_bifurcation(params: Parameters, parameter: str, ratio_start: float,
     settings = dict(parameter=parameter, ratio_start=r0, ratio_end=r1, wbar=wbar,
                     start=start, map=mo,
                     options={k: v for k, v in eng.items() if k != "progress"},
-                    params=params.as_dict())
-    extra = dict(settings=settings, b=float(params.b), parameter=parameter,
+                    params=model.describe())
+    extra = dict(settings=settings, b=float(model.b), parameter=parameter,
                  nominal=nominal, wbar=wbar)
     y_start, why = _start_state(sys0, wbar * sys0.omega_ref, st, 2 * sys0.n)
     if y_start is None:
@@ -505,15 +502,15 @@ def orbit_bifurcation(params: Parameters, parameter: str, ratio_start: float,
                        (r0, r1), warn)
     M = orbits.ShootingMap(system_of=system_of, wbar=wbar, tol=mo["tol"],
                            tangent_tol=mo["tangent_tol"], fd_step=mo["fd_step"],
-                           method=mo["method"], outputs=("d4",), lam_name="ratio",
-                           rate_frequencies=_rate_frequencies(
-                               Driveline(parameters_at(params, parameter, start))))
+                           method=mo["method"], outputs=(sys0.observed,), lam_name="ratio",
+                           rate_frequencies=parameters_at(params, parameter,
+                                                          start).rate_frequencies())
     end = r1 if start != r1 else r0
     fam = orbits.continue_orbits(M, y_start, start, end, period=st.get("period", 1),
                                  lam_range=(lo, hi), **eng)
 
     def value_of(r):
         return float(r) * nominal
-    df = _table(fam, params.b, "ratio", value_of)
+    df = _table(fam, model.b, "ratio", value_of)
     return _warned(_finish(df, fam, "ratio", value_of, t0, extra), "orbit_bifurcation",
                    "ratio", (r0, r1), warn)

@@ -125,6 +125,45 @@ class Parameters:
             raw.pop("T_DVE2")
         return _build(raw, changes)
 
+    def to_json(self, path) -> None:
+        """Write the parameters to a JSON file that :meth:`from_json` reads back equal (the
+        inputs only: a closed ``T_DVE2`` is closed again on reading; ``inf`` is written as
+        JSON's non-standard ``Infinity``, which Python reads). The file is written whole or
+        not at all."""
+        from .._atomic import atomic_path
+        raw = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+               if f.name not in DERIVED}
+        if not self.T_DVE2_given:
+            raw.pop("T_DVE2")
+        raw = {k: [list(x) if isinstance(x, tuple) else x for x in v]
+               if isinstance(v, tuple) else v for k, v in raw.items()}
+        with atomic_path(Path(path)) as tmp:
+            tmp.write_text(json.dumps(dict(geardyn_parameters=1, **raw), indent=1) + "\n",
+                           encoding="utf-8")
+
+    @classmethod
+    def from_json(cls, path) -> "Parameters":
+        """The parameters a :meth:`to_json` file holds (validated; errors name the file)."""
+        path = Path(path)
+        try:
+            raw = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"path: cannot read parameters from {str(path)!r}: {exc}") \
+                from None
+        if not isinstance(raw, dict) or raw.pop("geardyn_parameters", None) != 1:
+            raise ValueError(f"path: {path.name} is not a geardyn parameter file (written by "
+                             "Parameters.to_json)")
+        case = raw.pop("case", "IV")
+        try:
+            base = _table_values(case)
+            names = {f.name for f in dataclasses.fields(cls)}
+            missing = names - set(raw) - set(DERIVED) - {"case", "T_DVE2"}
+            if missing:
+                raise ValueError(f"{', '.join(sorted(missing))}: missing")
+            return _build(base, raw)
+        except ValueError as exc:
+            raise ValueError(f"{path.name}: {exc}") from None
+
     def as_dict(self) -> dict:
         """Plain dict of every field (tuples as lists), for figure metadata."""
         d = dataclasses.asdict(self)

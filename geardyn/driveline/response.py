@@ -54,7 +54,7 @@ from ..engine.steady import SteadyOptions, SteadyResult, settle, steady_options
 from ..engine.system import System
 from . import impacts as _impacts
 from .measures import classify_regime
-from .model import Driveline
+from .model import Driveline, as_model
 from .parameters import Parameters
 
 COLUMNS = ("wbar", "d4_max", "d4_mean", "d4_min", "regime", "stable", "mu_max",
@@ -136,12 +136,11 @@ def warn_incomplete(entry, where, why, stacklevel=2) -> None:
 
 
 def check_params(params, allow_system=False):
-    kinds = (Parameters, Driveline, System) if allow_system else (Parameters,)
-    if not isinstance(params, kinds):
-        what = "geardyn.Parameters, a Driveline or a System" if allow_system else \
-            "geardyn.Parameters"
-        raise TypeError(f"params: expected {what} (see geardyn.paper_parameters()), got "
-                        f"{type(params).__name__}")
+    """The model of ``params`` (:func:`geardyn.driveline.model.as_model`), or a System as
+    it is when ``allow_system``; a TypeError naming ``params`` otherwise."""
+    if allow_system and isinstance(params, System):
+        return params
+    return as_model(params)
 
 
 def check_x0(x0, name="x0"):
@@ -214,7 +213,7 @@ def branch_table(br, b, param_col="wbar", n_samples=1024, measures=True):
     """DataFrame of a :class:`~geardyn.engine.continuation.Branch` (delta_4 in mm), with
     the impact and energy columns of :mod:`geardyn.driveline.impacts` (NaN with
     ``measures=False``)."""
-    st = br.stats("d4", n_samples) * 1e3 if len(br) else np.zeros((0, 3))
+    st = br.stats(br.system.observed, n_samples) * 1e3 if len(br) else np.zeros((0, 3))
     df = pd.DataFrame({
         param_col: np.asarray(br.lam, float),
         "d4_max": st[:, 0], "d4_mean": st[:, 1], "d4_min": st[:, 2],
@@ -281,7 +280,7 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
     (mm), the largest difference in delta_4 max/mean/min between the point and the true
     orbit it converges to (NaN where none is found).
     """
-    check_params(params)
+    model = check_params(params)
     wbar_start = check_number("wbar_start", wbar_start, positive=True)
     wbar_end = check_number("wbar_end", wbar_end, positive=True)
     if wbar_start == wbar_end:
@@ -295,15 +294,15 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
     measures = check_flag("measures", measures)
     warn = check_warn(warn)
     check_trace_options(options)
-    sys = Driveline(params).system()
+    sys = model.system()
     br = solve_and_continue(sys, wbar_start, wbar_end, nmax=nmax, eta=eta,
                             stability=stability, **options)
-    df = branch_table(br, params.b, measures=measures)
+    df = branch_table(br, model.b, measures=measures)
     if verify:
         check_orbits(df, nearest=verify == "nearest")
     df.attrs["settings"] = dict(nmax=nmax, eta=eta, wbar_start=wbar_start, wbar_end=wbar_end,
                                 verify=verify, stability=stability.name if stability else False,
-                                params=params.as_dict(), **{k: v for k, v in options.items()
+                                params=model.describe(), **{k: v for k, v in options.items()
                                                             if k != "progress"})
     if warn and not br.completed:
         warn_incomplete("hbm_response", stopped_at("w_bar", br.lam, wbar_start, wbar_end),
@@ -320,7 +319,8 @@ def check_orbits(df, nearest=False):
     df["orbit"] = df["return_residual"] <= ORBIT_RESIDUAL
     df["motion_ok"] = df["orbit"] & (df["stable"] == True)  # noqa: E712 (None: not computed)
     if nearest:
-        df["orbit_distance"] = [1e3 * nearest_orbit(br, i, "d4")[1] for i in range(len(br))]
+        df["orbit_distance"] = [1e3 * nearest_orbit(br, i, br.system.observed)[1]
+                                for i in range(len(br))]
     return df
 
 
@@ -423,16 +423,15 @@ def hbm_sweep(params, wbar_start=0.8, wbar_end=1.05, direction="up", nmax=6, eta
 
 # -------------------------------------------------------------------------------- NS
 def _resolve(params):
-    """(system, driveline or None, backlash b or None) from Parameters or a System."""
-    if isinstance(params, Parameters):
-        dl = Driveline(params)
-        return dl.system(), dl, params.b
-    if isinstance(params, Driveline):
-        return params.system(), params, params.params.b
+    """(system, driveline or None, backlash b or None) from Parameters, a Driveline or a
+    System."""
     if isinstance(params, System):
         return params, None, None
-    raise TypeError("params: expected geardyn.Parameters, a Driveline or a System, got "
-                    f"{type(params).__name__}")
+    if not isinstance(params, (Parameters, Driveline)):
+        raise TypeError("params: expected geardyn.Parameters, a Driveline or a System, got "
+                        f"{type(params).__name__}")
+    dl = as_model(params)
+    return dl.system(), dl, dl.b
 
 
 def _check_wbar(wbar):
@@ -546,7 +545,7 @@ def simulate(params, wbar, periods, x0=None, samples_per_period=128, tol=1e-6,
     q = Y[:, :n].T.copy()
     qd = Y[:, n:].T.copy()
     theta = dl.to_physical(q) if dl is not None else None
-    d4 = system.outputs["d4"] @ q if "d4" in system.outputs else None
+    d4 = system.outputs[system.observed] @ q if system.observed else None
     est = acc.estimate() if lyapunov else lyap.NOT_COMPUTED
     m = _strobe_period(strobe, s, 100 * float(tol))
     motion, mp = lyap.classify_motion(m > 0, m, est)
@@ -602,7 +601,7 @@ def steady_state(params, wbar, x0=None, **options) -> dict:
     it = rk.Integrator(system, tol=opt.tol, tangent_factor=TANGENT_FACTOR)
     y = initial_state(system, w, x0)
     t0 = time.perf_counter()
-    res = settle(it, w, y, None, opt, it.output_rows(["d4"]), _d4_scale(system))
+    res = settle(it, w, y, None, opt, it.output_rows([system.observed]), _d4_scale(system))
     row = _row(wbar, res, b, time.perf_counter() - t0, system)
     row["orbit"] = res.orbit
     return row
@@ -619,15 +618,16 @@ def _with_dense(options, b):
 
 
 def _d4_scale(system):
-    """Characteristic size of output d4 (x_scale along its direction)."""
-    return float(np.abs(system.output("d4")) @ system.x_scale)
+    """Characteristic size of the observed output (x_scale along its direction)."""
+    return float(np.abs(system.output(system.observed)) @ system.x_scale)
 
 
 def _gear_backlash(system):
-    """b of the element acting on output d4 (for regime classification), else None."""
-    if "d4" not in system.outputs:
+    """b of the element acting on the observed output (for regime classification), else
+    None."""
+    if not system.observed:
         return None
-    c = system.outputs["d4"]
+    c = system.outputs[system.observed]
     for e in range(system.n_el):
         if system.kinds[e] == KIND_GEAR and np.allclose(system.W[e], c):
             return float(system.pars[system.offsets[e] + 1])
@@ -753,7 +753,7 @@ def simulate_sweep(params, wbar, direction="up", x0=None, progress=True, interva
     if interval is not None and not opt.dense_samples:
         raise ValueError("interval: needs dense_samples > 0 (the impact measures)")
     it = rk.Integrator(system, tol=opt.tol, tangent_factor=TANGENT_FACTOR)
-    rows_c = it.output_rows(["d4"])
+    rows_c = it.output_rows([system.observed])
     d4s = _d4_scale(system)
     y = initial_state(system, wb[0] * system.omega_ref, x0)
     h = None

@@ -16,6 +16,8 @@ the per-element facts of the force-law registry (:data:`geardyn.engine.forces.LA
 0 for sampled elements) and its kinks (the values of u where df/du jumps, element e's in
 ``kinks[kink_off[e]:kink_off[e+1]]``: the piece boundaries of :mod:`geardyn.engine.floquet`)
 with ``pars_sharp``, the parameters with those kinks unrounded (the law between them).
+``observed`` names the output whose contact the driveline-level measures read (the
+paper's ``"d4"``; empty for a system without one).
 """
 from __future__ import annotations
 
@@ -49,6 +51,7 @@ class System:
     names: tuple = ()
     outputs: dict = dataclasses.field(default_factory=dict)
     omega_ref: float = 1.0  # the frequency that normalises w (w_bar = w / omega_ref)
+    observed: str = ""      # the output a driveline measures (regimes, impacts), or none
 
     @property
     def n(self) -> int:
@@ -109,11 +112,12 @@ class System:
 
 
 def make_system(M, C, K, elements, F0=None, harmonics=(), x_scale=None, names=(),
-                outputs=None, omega_ref=1.0) -> System:
+                outputs=None, omega_ref=1.0, observed=None) -> System:
     """Build a :class:`System`, checking shapes.
 
     ``elements``: list of ``(w, kind, par)``, w of length n. ``harmonics``: list of
-    ``(order, Fc, Fs)`` with Fc, Fs of length n.
+    ``(order, Fc, Fs)`` with Fc, Fs of length n. ``observed``: an output's name (default
+    ``"d4"`` when there is such an output, else none).
     """
     M = np.array(M, dtype=float, ndmin=2)
     n = M.shape[0]
@@ -156,5 +160,11 @@ def make_system(M, C, K, elements, F0=None, harmonics=(), x_scale=None, names=()
     x_scale = np.ones(n) if x_scale is None else np.asarray(x_scale, dtype=float)
     if x_scale.shape != (n,) or np.any(x_scale <= 0):
         raise ValueError("x_scale: must be n positive numbers")
+    outputs = dict(outputs or {})
+    if observed is None:
+        observed = "d4" if "d4" in outputs else ""
+    elif observed not in outputs:
+        raise ValueError(f"observed: {observed!r} is not an output (outputs: "
+                         f"{sorted(outputs)})")
     return System(M, C, K, W, kinds, offsets, pars, F0, orders, Fc, Fs, x_scale,
-                  tuple(names), dict(outputs or {}), float(omega_ref))
+                  tuple(names), outputs, float(omega_ref), observed)

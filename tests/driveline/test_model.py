@@ -42,10 +42,12 @@ def model_static_terms(dl, th, thd):
     """The same terms assembled from the Driveline's K, element directions and loads."""
     p = dl.params
     T_C = forces.evaluate(forces.KIND_CLUTCH, clutch_pars(p),
-                          np.array([dl.w_clutch @ th]), np.array([dl.w_clutch @ thd]))[0][0]
+                          np.array([dl.w["clutch"] @ th]),
+                          np.array([dl.w["clutch"] @ thd]))[0][0]
     F = forces.evaluate(forces.KIND_GEAR, gear_pars(p),
-                        np.array([dl.w_gu @ th, dl.w_ge @ th]))[0]
-    return dl.K @ th + T_C * dl.w_clutch + F[0] * dl.w_gu + F[1] * dl.w_ge - dl.loads
+                        np.array([dl.w["mesh_u"] @ th, dl.w["mesh_e"] @ th]))[0]
+    return (dl.K @ th + T_C * dl.w["clutch"] + F[0] * dl.w["mesh_u"] + F[1] * dl.w["mesh_e"]
+            - dl.loads)
 
 
 # ------------------------------------------------------------------ linear analysis
@@ -114,7 +116,7 @@ def test_rigid_body_mode_is_free():
     assert np.abs(DL.K_lin @ r).max() < 1e-9 * np.abs(DL.K_lin).max()
     # zero to round-off of the eigensolution (measured 5e-12 relative)
     assert np.abs(DL.C @ r).max() < 1e-10 * np.abs(DL.C).max()
-    for w in (DL.w_clutch, DL.w_gu, DL.w_ge):      # element stretches vanish on r
+    for w in (DL.w["clutch"], DL.w["mesh_u"], DL.w["mesh_e"]):   # element stretches vanish on r
         assert abs(w @ r) < 1e-16
     assert abs(DL.loads @ r) < 1e-12               # balanced mean loads do no work
 

@@ -188,8 +188,9 @@ def test_bad_options_and_ranges():
         orbit_response(P, 0.9, 0.91, start_tol=-1.0)
     with pytest.raises(ValueError, match="^period: must be a positive integer"):
         orbit_bifurcation(P, "T_Du", 0.9, 1.1, period=0)
-    with pytest.raises(ValueError, match="^parameter: 'k_g' is not one of"):
-        orbit_bifurcation(P, "k_g", 0.9, 1.1)
+    with pytest.raises(ValueError, match="^parameter: 'k_x' is not a scalar parameter of "
+                                         "the paper's driveline"):
+        orbit_bifurcation(P, "k_x", 0.9, 1.1)
     with pytest.raises(ValueError, match="^ratio_end: zeta at ratio 100"):
         orbit_bifurcation(P, "zeta", 1.0, 100.0)
     with pytest.raises(ValueError, match="^wbar: must be a positive"):

@@ -5,7 +5,9 @@ J. Sound Vib. 142(1):49-75, in its dimensionless form
     x'' + 2 zeta x' + f(x) = F_m + F_a cos(Omega t),   f = dead zone of total width 2b = 2
 
 (geardyn: M = 1, C = 2 zeta, K = 0, one gear element ``gear_pars(k_g=1, b=2)`` with the
-default sigma_g = inf, the unrounded law; F0 = F_m, one harmonic of order 1, w = Omega).
+default sigma_g = inf, the unrounded law; F0 = F_m, one harmonic of order 1, w = Omega),
+built from the packaged driveline description ``gear_pair.toml`` (two gears and a mesh),
+which reduces to exactly that form (checked).
 
 The oracle (:mod:`gear_pair_exact`, beside this file) matches closed-form linear segments
 at the contact switches; its multipliers are the product of the segments' 2x2
@@ -65,11 +67,34 @@ NMAX = (1, 3, 7, 15, 31, 63)
 NT = 8192                 # AFT samples per period for the convergence study
 
 
-def gear_system(g: GearPair):
-    """The gear pair as a geardyn System (module docstring)."""
+def dimensionless_system(g: GearPair):
+    """The gear pair as a geardyn System written directly in its dimensionless form."""
     return geardyn.make_system([[1.0]], [[2 * g.zeta]], [[0.0]],
                                [([1.0], forces.KIND_GEAR, forces.gear_pars(k_g=1.0, b=2.0))],
                                F0=[g.Fm], harmonics=[(1.0, [g.Fa], [0.0])], omega_ref=1.0)
+
+
+def gear_system(g: GearPair):
+    """The gear pair every check below runs on: the packaged description
+    ``geardyn/driveline/data/gear_pair.toml`` (two gears J = 2, radii 1, so m_eq = 1; a
+    torque T on the pinion gives the mesh T/2; c = 2 zeta) with this orbit's loads, reduced
+    by the driveline model (:func:`test_described_pair_is_the_dimensionless_form`)."""
+    m = geardyn.load_driveline("gear_pair")
+    m = m.at("pinion.torque", 2 * g.Fm).at("load.amplitude", 2 * g.Fa).at("mesh.c",
+                                                                         2 * g.zeta)
+    return m.system()
+
+
+def test_described_pair_is_the_dimensionless_form():
+    """The description's reduction (gauge, relative coordinate, forcing) gives exactly
+    M = 1, C = 2 zeta, K = 0, the dead zone of width 2 and F_m + F_a cos(Omega t)."""
+    for Fa in ORBITS.values():
+        g = GearPair(ZETA, FM, Fa, OMEGA)
+        a, b = gear_system(g), dimensionless_system(g)
+        for k in ("M", "C", "K", "W", "pars", "F0", "Fc", "Fs", "orders", "x_scale"):
+            np.testing.assert_allclose(getattr(a, k), getattr(b, k), rtol=1e-15, atol=0,
+                                       err_msg=k)
+        assert list(a.kinds) == list(b.kinds) and a.omega_ref == b.omega_ref == 1.0
 
 
 def rel(a, b):
