@@ -453,6 +453,11 @@ def parse_args(argv=None):
                     help="with --check: the folder to compare with (default: the committed "
                          "paper_figures/; required with --quick, whose outputs are not "
                          "committed)")
+    ap.add_argument("--hysteresis", choices=("printed", "symmetric"), default="printed",
+                    help="the reading of Eq. (6) every run uses: 'printed' (the paper's "
+                         "equation, the default) or 'symmetric' (its rate-independent "
+                         "offsets dropped; docs/model.md, section 5) - for a comparison "
+                         "into another --out folder")
     ap.add_argument("--progress-every", type=float, default=60.0, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.jobs < 1:
@@ -463,6 +468,9 @@ def parse_args(argv=None):
         args.runs = select_runs(args.only)
     except ValueError as exc:
         ap.error(str(exc))
+    if args.hysteresis != "printed":      # a parameter of every run (and of its cache key)
+        args.runs = [dataclasses.replace(r, params=dict(r.params, hysteresis=args.hysteresis))
+                     for r in args.runs]
     if args.against is not None and not args.check:
         ap.error("--against: only with --check")
     if args.check and args.quick and args.against is None:

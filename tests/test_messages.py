@@ -165,6 +165,20 @@ def test_list_shows_the_runs_only_selects_in_any_case():
     assert len(known) == len(set(known)) and "fig_map_t_du" in known   # each id once
 
 
+def test_hysteresis_reading_reaches_every_run():
+    """--hysteresis symmetric is a parameter of every run (so of its cache key and of the
+    notebook's paper_parameters, docs/model.md section 5); a bad value names the option."""
+    runs = _reproduce_module().RUNS
+    out = _reproduce("--list", "--hysteresis", "symmetric").stdout.splitlines()[1:]
+    assert len(out) == len(runs) and all("'hysteresis': 'symmetric'" in ln for ln in out)
+    assert not any("hysteresis" in ln for ln in _reproduce("--list").stdout.splitlines())
+    bad = _reproduce("--hysteresis", "odd", "--list")
+    assert bad.returncode == 2 and "--hysteresis: invalid choice: 'odd'" in bad.stderr
+    for r in runs:          # each notebook takes the parameter and passes it on
+        src = (ROOT / "notebooks" / r.notebook).read_text(encoding="utf-8")
+        assert 'hysteresis = \\"printed\\"' in src and "hysteresis=hysteresis" in src, r.id
+
+
 # ------------------------------------------------------------------------ parameters
 @pytest.mark.parametrize("name, value", [("T_DVE2_given", True), ("T_DVE2_table", 143.2)])
 def test_derived_fields_refused_saying_why(name, value):

@@ -34,7 +34,8 @@ the reference of every field. The shape::
 
 Shafts take ``k`` (N m/rad), clutch dampers the stage lists ``k``, ``H``, ``phi_p``,
 ``phi_n`` (magnitudes) and ``sigma_C``, ``sigma_H``, ``T_Pr1``, ``T_Pr2``, ``phi_Pr``
-(Eqs. 3-6); every connection may add a viscous ``c``, a characteristic ``scale`` of its
+(Eqs. 3-6) and ``hysteresis`` (the reading of Eq. 6: "printed", the default, or
+"symmetric", docs/model.md section 5); every connection may add a viscous ``c``, a characteristic ``scale`` of its
 coordinate, a ``coordinate`` name and an ``output`` name (the paper's unloaded mesh has
 ``output = "d4"``). Its named parameters, for :meth:`Driveline.at` and ``bifurcation``,
 are ``"<entry>.<field>"`` with ``[i]`` for a list element: ``"mesh_u.b"``,
@@ -66,7 +67,7 @@ FIELDS = {
     "inertia": {"name": None, "J": None, "torque": 0.0, "drag": 0.0},
     "shaft": dict(_COMMON, k=None),
     "clutch": dict(_COMMON, k=None, H=None, phi_p=None, phi_n=None, sigma_C=None,
-                   sigma_H=None, T_Pr1=0.0, T_Pr2=0.0, phi_Pr=0.0),
+                   sigma_H=None, T_Pr1=0.0, T_Pr2=0.0, phi_Pr=0.0, hysteresis="printed"),
     "mesh": dict(_COMMON, radii=None, k=None, b=None, sigma=math.inf),
     "excitation": {"name": None, "on": None, "order": 1.0, "amplitude": None, "phase": 0.0},
 }
@@ -323,6 +324,10 @@ def _clutch(w, e):
         e[f] = w.number(e, f, positive=True, inf=True)
     for f in ("T_Pr1", "T_Pr2", "phi_Pr"):
         e[f] = w.number(e, f)
+    if e["hysteresis"] not in ("printed", "symmetric"):
+        raise w.error("hysteresis", f"the reading of Eq. (6): 'printed' (the paper's "
+                                    f"equation) or 'symmetric' (docs/model.md, section 5), "
+                                    f"got {e['hysteresis']!r}")
 
 
 def _is_tree(inames, conns) -> bool:
@@ -360,7 +365,7 @@ def _close_balance(s):
 
 # ------------------------------------------------------------------ named parameters
 _PATH = re.compile(r"^([^.\[\]]+)\.([A-Za-z_][A-Za-z_0-9]*)(?:\[(-?\d+)\])?$")
-_NOT_PARAMETERS = ("name", "type", "between", "on", "coordinate", "output")
+_NOT_PARAMETERS = ("name", "type", "between", "on", "coordinate", "output", "hysteresis")
 
 
 def _entries(spec):

@@ -65,7 +65,7 @@ def clutch_pars(params: Parameters):
     p = params
     return forces.clutch_pars(k_C=p.k_C, H=p.H, phi_p=p.phi_p, phi_n=p.phi_n,
                               sigma_C=p.sigma_C, sigma_H=p.sigma_H, T_Pr1=p.T_Pr1,
-                              T_Pr2=p.T_Pr2, phi_Pr=p.phi_Pr)
+                              T_Pr2=p.T_Pr2, phi_Pr=p.phi_Pr, hysteresis=p.hysteresis)
 
 
 def gear_pars(params: Parameters):
@@ -92,7 +92,8 @@ def paper_description(params: Parameters) -> dict:
     connection = [
         dict(type="clutch", name="clutch", between=("flywheel", "hub"), k=p.k_C, H=p.H,
              phi_p=p.phi_p, phi_n=p.phi_n, sigma_C=p.sigma_C, sigma_H=p.sigma_H,
-             T_Pr1=p.T_Pr1, T_Pr2=p.T_Pr2, phi_Pr=p.phi_Pr, c=0.0, scale=0.1,
+             T_Pr1=p.T_Pr1, T_Pr2=p.T_Pr2, phi_Pr=p.phi_Pr, hysteresis=p.hysteresis,
+             c=0.0, scale=0.1,
              coordinate="delta_1", output="delta_1"),
         dict(type="shaft", name="shaft_i", between=("hub", "input_shaft"), k=p.k_i,
              c=0.0, scale=0.01, coordinate="theta_h-theta_i", output=None),
@@ -316,7 +317,7 @@ class Driveline:
                 elements.append((e[k], forces.KIND_CLUTCH, forces.clutch_pars(
                     k_C=c["k"], H=c["H"], phi_p=c["phi_p"], phi_n=c["phi_n"],
                     sigma_C=c["sigma_C"], sigma_H=c["sigma_H"], T_Pr1=c["T_Pr1"],
-                    T_Pr2=c["T_Pr2"], phi_Pr=c["phi_Pr"])))
+                    T_Pr2=c["T_Pr2"], phi_Pr=c["phi_Pr"], hysteresis=c["hysteresis"])))
             elif c["type"] == "mesh":
                 elements.append((e[k], forces.KIND_GEAR,
                                  forces.gear_pars(k_g=c["k"], b=c["b"], sigma_g=c["sigma"])))

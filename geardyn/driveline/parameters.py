@@ -85,6 +85,8 @@ class Parameters:
     # modal damping ratio and normalising frequency (docs/model.md, sections 9 and 11)
     zeta: float
     f_n: float
+    # the reading of Eq. (6) (docs/model.md, section 5): "printed" or "symmetric"
+    hysteresis: str = "printed"
     # bookkeeping of the load balance
     case: str = "IV"
     T_DVE2_table: float = float("nan")
@@ -401,6 +403,10 @@ def _validate(p: Parameters, balance: bool = True) -> None:
                 or not all(_isfinite(v) for v in o) or o[0] <= 0):
             raise ValueError(f"engine_orders: each entry must be (order > 0, amplitude, "
                              f"phase), got {o!r}")
+    if getattr(p, "hysteresis", "printed") not in ("printed", "symmetric"):
+        raise ValueError(f"hysteresis: the reading of Eq. (6) must be 'printed' (the paper's "
+                         f"equation) or 'symmetric' (docs/model.md, section 5), got "
+                         f"{p.hysteresis!r}")
     if not isinstance(p.case, str) or p.case not in CASES:
         raise ValueError(f"case: {p.case!r} is not one of the paper's drag cases {CASES}")
     if balance and p.T_DVE2_given and abs(rigid_body_imbalance(p)) > MAX_IMBALANCE:

@@ -20,8 +20,12 @@ Parameter vectors (float64):
 * ``KIND_CLUTCH`` (the multi-stage clutch damper with hysteresis, Eqs. 3-6 of Yoon & Kim
   2015): ``[sigma_C, sigma_H, T_Pr1, T_Pr2, phi_Pr, N, k_C(1..N), H(1..N), phi_p(1..N),
   phi_n(1..N)]`` with ``phi_n`` the magnitudes of the negative transition angles
-  (docs/model.md, section 4). Eq. (6) is implemented as printed (docs/model.md, section 5):
-  past a transition the bracket leaves a constant offset.
+  (docs/model.md, section 4), and an optional last entry 1.0 for the symmetric reading of
+  Eq. (6). By default Eq. (6) is implemented as printed (docs/model.md, section 5): past a
+  transition its bracket leaves a rate-independent offset +-(H(i) - H(i-1))/2. The
+  symmetric reading keeps only the bracket's rate-odd part, D_Hp + D_Hn ->
+  h (tanh_p - tanh_n), h = tanh(sigma_H delta'): the stage's hysteresis H(i)/2 h and no
+  offset (T_H odd in the rate, as a hysteresis law is).
 * ``KIND_GEAR`` (gear mesh with backlash, Eq. 7a): ``[k_g, b, sigma_g]``;
   ``sigma_g = inf`` gives the exact piecewise-linear dead zone.
 * ``KIND_CUBIC``: ``[k3]``, ``f = k3 u^3`` (Duffing element for verification).
@@ -67,6 +71,7 @@ def clutch_torque(d, dd, par, T, dT_d, dT_dd):
     H = par[6 + N:6 + 2 * N]
     php = par[6 + 2 * N:6 + 3 * N]
     phn = par[6 + 3 * N:6 + 4 * N]
+    sym = par.shape[0] > 6 + 4 * N and par[6 + 4 * N] != 0.0
     for j in range(d.shape[0]):
         x = d[j] - phPr
         # Eq. (4a): preload
@@ -95,13 +100,17 @@ def clutch_torque(d, dd, par, T, dT_d, dT_dd):
             # Eq. (5b,c): D_sp = ap (sp + 1), D_sn = an (sn - 1)
             tq += 0.5 * dk * (ap * (sp + 1.0) - an * (sn - 1.0))
             dq += 0.5 * dk * ((sp + 1.0) + zp - (sn - 1.0) - zn)
-            # Eq. (6b,c): D_Hp = sp (1 + h), D_Hn = sn (1 - h)
+            # Eq. (6b,c): D_Hp = sp (1 + h), D_Hn = sn (1 - h); symmetric: h (sp - sn)
             dH = 0.25 * (H[i] - H[i - 1])
-            tq += dH * (sp * (1.0 + h) + sn * (1.0 - h))
             # d sp / dx = zp / ap (= sC sech^2), written without the division
             gp = sC * (1.0 - sp * sp) if not math.isinf(sC) else 0.0
             gn = sC * (1.0 - sn * sn) if not math.isinf(sC) else 0.0
-            dq += dH * (gp * (1.0 + h) + gn * (1.0 - h))
+            if sym:
+                tq += dH * (sp - sn) * h
+                dq += dH * (gp - gn) * h
+            else:
+                tq += dH * (sp * (1.0 + h) + sn * (1.0 - h))
+                dq += dH * (gp * (1.0 + h) + gn * (1.0 - h))
             dv += dH * (sp - sn) * gh
         T[j] = tq
         dT_d[j] = dq
@@ -200,14 +209,22 @@ def element_force_mean(kind, u, h, par, F, dF, dFh):
 SMOOTH_LAW = 1e4   # sigma_g b below this: the tanh rounding is not negligible, no cell means
 
 
+HYSTERESIS = ("printed", "symmetric")   # the readings of Eq. (6), docs/model.md section 5
+
+
 def clutch_pars(*, k_C, H, phi_p, phi_n, sigma_C, sigma_H, T_Pr1=0.0, T_Pr2=0.0,
-                phi_Pr=0.0) -> np.ndarray:
+                phi_Pr=0.0, hysteresis="printed") -> np.ndarray:
     """Parameter vector of :func:`clutch_torque`: N stages of stiffness ``k_C``, hysteresis
-    ``H``, transition angles ``phi_p`` and (magnitudes) ``phi_n``, smoothing factors and the
-    preload (``T_Pr1``, ``T_Pr2`` at ``phi_Pr``)."""
+    ``H``, transition angles ``phi_p`` and (magnitudes) ``phi_n``, smoothing factors, the
+    preload (``T_Pr1``, ``T_Pr2`` at ``phi_Pr``) and the reading of Eq. (6),
+    ``hysteresis`` "printed" (the default, the paper's equation) or "symmetric"."""
+    if hysteresis not in HYSTERESIS:
+        raise ValueError(f"hysteresis: must be one of {', '.join(HYSTERESIS)}, got "
+                         f"{hysteresis!r}")
     k_C, H, phi_p, phi_n = (tuple(float(x) for x in a) for a in (k_C, H, phi_p, phi_n))
+    flag = (1.0,) if hysteresis == "symmetric" else ()
     return np.array([sigma_C, sigma_H, T_Pr1, T_Pr2, phi_Pr, len(k_C), *k_C, *H, *phi_p,
-                     *phi_n], dtype=np.float64)
+                     *phi_n, *flag], dtype=np.float64)
 
 
 def gear_pars(*, k_g, b, sigma_g=math.inf) -> np.ndarray:

@@ -72,6 +72,22 @@ def test_a_copied_and_edited_file_is_the_changed_model(tmp_path):
                        1e-15)
 
 
+def test_the_symmetric_reading_of_eq6_in_both_kinds_of_model():
+    """The clutch law's reading (docs/model.md, section 5) is a field of the description and
+    of Parameters, the printed one the default of both; the same symmetric model either
+    way."""
+    raw = read(geardyn.driveline_file("paper"))
+    raw["connection"][0]["hysteresis"] = "symmetric"
+    f = build(raw, "paper.toml")
+    d = geardyn.Driveline(PAPER.replace(hysteresis="symmetric"))
+    assert_same_system(f.system(), d.system(), 1e-12)
+    assert f.system().pars.size == geardyn.Driveline(PAPER).system().pars.size + 1
+    raw["connection"][0]["hysteresis"] = "odd"
+    with pytest.raises(DescriptionError, match=r"^paper.toml: connection 'clutch' "
+                                               r"\(connection\[0\]\): hysteresis: the reading"):
+        build(raw, "paper.toml")
+
+
 def test_named_parameters_of_both_kinds_of_model():
     d, f = geardyn.Driveline(PAPER), geardyn.load_driveline("paper")
     assert d.value("k_C4") == 1838.0 and f.value("clutch.k[-1]") == 1838.0

@@ -104,6 +104,73 @@ def test_clutch_pars_from_parameters_use_phi_n_magnitudes():
     np.testing.assert_array_equal(T0, T1)
 
 
+# ------------------------------------------------- the symmetric reading of Eq. (6)
+def symmetric_hysteresis_reference(d, dd, sC, sH, phPr, H, php, phn):
+    """T_H of the symmetric reading (docs/model.md, section 5), transcribed: the bracket
+    of Eq. (6a) with its rate-independent part sp + sn dropped, D_Hp + D_Hn -> th (sp - sn),
+    i.e. the hysteresis of stage i is H(i)/2 th and there is no offset."""
+    N = len(H)
+    x = d - phPr
+    th = np.tanh(sH * dd)
+    out = H[-1] / 2 * th
+    for i in range(2, N + 1):
+        sp = np.tanh(sC * (x - php[i - 2]))
+        sn = np.tanh(sC * (x + phn[i - 2]))
+        out = out + (H[i - 1] / 4 - H[i - 2] / 4) * th * (sp - sn)
+    return out
+
+
+@pytest.mark.parametrize("sC, sH, phPr", [(P.sigma_C, P.sigma_H, 0.0), (30.0, 5.0, -0.02)])
+def test_symmetric_hysteresis_reading(sC, sH, phPr):
+    """The symmetric reading differs from the printed Eq. (6) only in T_H: against a
+    transcription to round-off; odd in the rate (T(x, v) + T(x, -v) = 2 T(x, 0)), which the
+    printed law is not past a transition, where it carries the offset (H(i) - H(i-1))/2
+    (measured at mid-stage 2 on the paper's clutch: (1.96 - 0.98)/2 = 0.49 N m); in the
+    first stage both give the stage's hysteresis H(1)/2 (to the tanh tails, ~1e-3)."""
+    d, v = clutch_points(sC, sH, phPr)
+    printed, sym = clutch_par(sC, sH, 0.0, 0.0, phPr), np.append(clutch_par(sC, sH, 0.0,
+                                                                            0.0, phPr), 1.0)
+    Tp, _, _ = clutch(printed, d, v)
+    Ts, _, _ = clutch(sym, d, v)
+    # the printed law less its T_H is the stiffness and preload part; the reading adds its own
+    T_S = paper_clutch_reference(d, 0 * v, sC, sH, 0.0, 0.0, phPr, P.k_C, [0.0] * 4,
+                                 P.phi_p, P.phi_n)
+    ref = T_S + symmetric_hysteresis_reference(d, v, sC, sH, phPr, P.H, P.phi_p, P.phi_n)
+    np.testing.assert_allclose(Ts, ref, rtol=1e-12, atol=1e-11)
+    odd = Ts + clutch(sym, d, -v)[0] - 2 * clutch(sym, d, 0 * v)[0]
+    assert np.max(np.abs(odd)) < 1e-11
+    if sC != P.sigma_C:
+        return              # below: the paper's narrow transitions (1/sigma_C = 0.01 rad)
+    mid2 = phPr + 0.5 * (P.phi_p[0] + P.phi_p[1])
+    off = clutch(printed, [mid2], [0.0])[0][0] - clutch(sym, [mid2], [0.0])[0][0]
+    assert off == pytest.approx(0.5 * (P.H[1] - P.H[0]), rel=1e-3)
+    # in stage 1 the two differ by the tanh tails of the first transitions only:
+    # (H(2) - H(1))/4 (1 - tanh(sigma_C 0.035)) ~ 2.2e-4, times the four tails' sum
+    stage1 = np.abs(d - phPr) < 0.005
+    tail = 0.25 * (P.H[1] - P.H[0]) * 2 * (1 - np.tanh(sC * (P.phi_n[0] - 0.005))) * 2
+    np.testing.assert_allclose(Ts[stage1], Tp[stage1], rtol=0, atol=tail)
+    assert np.max(np.abs(Ts[stage1] - Tp[stage1])) > 0.1 * tail   # the bound is not loose
+
+
+def test_symmetric_hysteresis_partials_and_builders():
+    """Its partials against central differences; clutch_pars, Parameters and the
+    description carry the reading, the printed one stays the default (vector unchanged)."""
+    from geardyn.driveline.model import clutch_pars as model_clutch_pars
+    par = np.append(clutch_par(), 1.0)
+    d, v = clutch_points(P.sigma_C, P.sigma_H)
+    _, Td, Tv = clutch(par, d, v)
+    fd_check(lambda x: clutch(par, x, v)[0], d, 1e-3 / P.sigma_C, Td, scale=P.k_C4, rtol=1e-5)
+    fd_check(lambda y: clutch(par, d, y)[0], v, 1e-3 / P.sigma_H, Tv, scale=P.H[-1] * P.sigma_H,
+             rtol=1e-5)
+    np.testing.assert_array_equal(model_clutch_pars(P), clutch_par())
+    np.testing.assert_array_equal(model_clutch_pars(P.replace(hysteresis="symmetric")), par)
+    with pytest.raises(ValueError, match="^hysteresis: must be one of printed, symmetric"):
+        forces.clutch_pars(k_C=[1.0], H=[0.0], phi_p=[0.1], phi_n=[0.1], sigma_C=1.0,
+                           sigma_H=1.0, hysteresis="odd")
+    with pytest.raises(ValueError, match="^hysteresis: the reading of Eq. \\(6\\)"):
+        paper_parameters(hysteresis="odd")
+
+
 # ------------------------------------------------------ derivatives vs central FD
 def fd_check(fun, x, h, analytic, scale, rtol):
     fd = (fun(x + h) - fun(x - h)) / (2 * h)
