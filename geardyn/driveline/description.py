@@ -42,7 +42,7 @@ are ``"<entry>.<field>"`` with ``[i]`` for a list element: ``"mesh_u.b"``,
 ``"clutch.k[-1]"``, ``"vehicle.drag"``, ``"engine.amplitude"``, and ``"zeta"``.
 
 Every error names the file, the entry and the field: ``paper.toml: connection 'mesh_u'
-(connection[2]): b: must be a positive finite number, got -1``.
+(connection[2]): b: must be a positive finite number, got -1.0``.
 """
 from __future__ import annotations
 
@@ -114,14 +114,16 @@ def load_driveline(name_or_path):
 def read(path: Path) -> dict:
     """The raw description (a dict) of a TOML or JSON file."""
     path = Path(path)
+    kind = {".json": "JSON", ".toml": "TOML"}.get(path.suffix.lower())
+    if kind is None:
+        raise DescriptionError(f"{path.name}: a description is a .toml or .json file")
     try:
         text = path.read_text(encoding="utf-8")
-        if path.suffix.lower() == ".json":
-            return json.loads(text)
-        return tomllib.loads(text)
+        return json.loads(text) if kind == "JSON" else tomllib.loads(text)
+    except UnicodeDecodeError as exc:
+        raise DescriptionError(f"{path.name}: not UTF-8 text ({exc})") from None
     except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
-        raise DescriptionError(f"{path.name}: not a valid {path.suffix[1:].upper()} file: "
-                               f"{exc}") from None
+        raise DescriptionError(f"{path.name}: not a valid {kind} file: {exc}") from None
 
 
 def build(raw: dict, source: str = "<description>"):
@@ -146,7 +148,10 @@ class _Where:
 
     def number(self, d, field, positive=False, nonneg=False, inf=False, unit_range=False):
         v = d[field]
-        ok = _real(v) and (math.isfinite(v) or (inf and v == math.inf))
+        try:
+            ok = _real(v) and (math.isfinite(v) or (inf and v == math.inf))
+        except OverflowError:     # an integer too large for a float
+            ok = False
         if ok and positive:
             ok = v > 0
         if ok and nonneg:
@@ -195,7 +200,7 @@ def resolve(raw: dict, source: str = "<description>") -> dict:
     if not isinstance(raw, dict):
         raise top.error("description", f"must be a table, got {type(raw).__name__}")
     s = _fields(top, raw, TOP, "description")
-    if s["format"] != FORMAT:
+    if type(s["format"]) is not int or s["format"] != FORMAT:
         raise top.error("format", f"must be {FORMAT} (this geardyn reads format {FORMAT}), "
                                   f"got {s['format']!r}")
     top.text(s, "name")
@@ -215,6 +220,9 @@ def resolve(raw: dict, source: str = "<description>") -> dict:
             kind = kind_of(w, d)
             e = _fields(w, d, FIELDS[kind], kind)
             n = w.text(e, "name")
+            if any(ch in n for ch in ".[] "):
+                raise w.error("name", f"{n!r}: an entry name may not contain '.', '[', ']' "
+                                      "or spaces (they name its parameters, '<entry>.<field>')")
             if n in names or n == "zeta":
                 raise w.error("name", f"{n!r} is used twice (entry names are unique)")
             names.add(n)
@@ -240,7 +248,7 @@ def resolve(raw: dict, source: str = "<description>") -> dict:
     conns = []
     for w, e in entries("connection", conn_kind):
         bt = e["between"]
-        if (not isinstance(bt, list) or len(bt) != 2 or bt[0] == bt[1]
+        if (not isinstance(bt, (list, tuple)) or len(bt) != 2 or bt[0] == bt[1]
                 or any(x not in inames for x in bt)):
             raise w.error("between", f"must name two different inertias (of "
                                      f"{', '.join(inames)}), got {bt!r}")
@@ -256,7 +264,7 @@ def resolve(raw: dict, source: str = "<description>") -> dict:
             e["k"] = w.number(e, "k", positive=True)
         if t == "mesh":
             r = e["radii"]
-            if not isinstance(r, list) or len(r) != 2 or not all(
+            if not isinstance(r, (list, tuple)) or len(r) != 2 or not all(
                     _real(x) and math.isfinite(x) and x > 0 for x in r):
                 raise w.error("radii", f"must be two positive radii [R_a, R_b] (m), got {r!r}")
             e["radii"] = (float(r[0]), float(r[1]))
@@ -296,7 +304,11 @@ def resolve(raw: dict, source: str = "<description>") -> dict:
         if s["balance"] not in inames:
             raise top.error("balance", f"must name an inertia (of {', '.join(inames)}), got "
                                        f"{s['balance']!r}")
-        _close_balance(s)
+        given = raw["inertia"][inames.index(s["balance"])]
+        if isinstance(given, dict) and "drag" in given:
+            raise top.error("balance", f"{s['balance']!r} closes the load balance, so its "
+                                       "drag is computed: leave its drag out of the file")
+        _close_balance(s, source)
     return s
 
 
@@ -304,8 +316,8 @@ def _clutch(w, e):
     n = None
     for f in STAGES:
         v = e[f]
-        if not isinstance(v, list) or not v or not all(_real(x) and math.isfinite(x)
-                                                       for x in v):
+        if not isinstance(v, (list, tuple)) or not v or not all(_real(x) and math.isfinite(x)
+                                                                for x in v):
             raise w.error(f, f"must be a list of finite numbers (one per stage), got {v!r}")
         if n is not None and len(v) != n:
             raise w.error(f, f"has {len(v)} stages but k has {n}")
@@ -342,11 +354,12 @@ def _is_tree(inames, conns) -> bool:
     return len(reach) == len(inames)
 
 
-def _close_balance(s):
+def _close_balance(s, source):
     """Set the balance inertia's drag so that the static torques do no work on the
     rigid-body mode (r^T loads = 0, docs/model.md, section 10)."""
-    from .model import _rigid_mode
     import numpy as np
+
+    from .model import _rigid_mode, drag_direction, static_loads
     idx = {i["name"]: k for k, i in enumerate(s["inertia"])}
     n = len(idx)
     edges = []
@@ -357,10 +370,16 @@ def _close_balance(s):
         edges.append((a, b, w))
     r = _rigid_mode(n, edges)
     v = idx[s["balance"]]
-    other = sum(r[k] * (i["torque"] - i["drag"] * math.copysign(1.0, r[k]))
-                for k, i in enumerate(s["inertia"]) if k != v)
+    loads = static_loads(s["inertia"], r)
+    other = sum(r[k] * loads[k] for k in range(n) if k != v)
     inert = s["inertia"][v]
-    inert["drag"] = (inert["torque"] + other / r[v]) * math.copysign(1.0, r[v])
+    sign = drag_direction(s["inertia"], r) * math.copysign(1.0, r[v])
+    inert["drag"] = (inert["torque"] + other / r[v]) * sign
+    if inert["drag"] < 0:
+        raise DescriptionError(
+            f"{source}: balance: closing the load balance needs {s['balance']}.drag = "
+            f"{inert['drag']:.6g} N m, a drive, not a drag: the other drags exceed the "
+            "driving torques (docs/model.md, section 10)")
 
 
 # ------------------------------------------------------------------ named parameters
@@ -378,7 +397,9 @@ def parameter_names(spec) -> tuple:
     out = ["zeta"]
     for e in _entries(spec):
         for f, v in e.items():
-            if f in _NOT_PARAMETERS or v is None:
+            if (f in _NOT_PARAMETERS or v is None
+                    or (f == "drag" and e["name"] == spec.get("balance"))
+                    or (not isinstance(v, tuple) and not math.isfinite(v))):
                 continue
             if isinstance(v, tuple):
                 out += [f"{e['name']}.{f}[{i}]" for i in range(len(v))]

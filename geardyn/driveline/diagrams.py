@@ -30,6 +30,7 @@ The time-domain cross-checks (:func:`cross_check`, :func:`ns_impact_scan`) start
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -59,11 +60,15 @@ COLUMNS = ("ratio", "d4_max", "d4_mean", "d4_min", "stable", "regime", "branch",
 
 # ----------------------------------------------------------------------------- inputs
 def _check_parameter(params, parameter, name="parameter"):
-    """``parameter`` must be a named scalar parameter of the model of ``params``."""
+    """``parameter`` must be a named scalar parameter of the model of ``params`` with a
+    finite, non-zero nominal value (the denominator of the ratios)."""
     try:
-        as_model(params).value(parameter)
+        v = as_model(params).value(parameter)
     except ValueError as exc:
         raise ValueError(f"{name}: {str(exc).split(': ', 1)[1]}") from None
+    if v == 0 or not math.isfinite(v):
+        raise ValueError(f"{name}: {parameter!r} has the nominal value {v!r}: a ratio of it "
+                         "cannot vary it (choose a parameter with a finite non-zero value)")
 
 
 def _check_freq_range(freq_range):

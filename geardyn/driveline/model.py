@@ -26,7 +26,8 @@ vibration M-orthogonal to r. The solvers work on the vibration, in the n - 1 rel
 coordinates q = D theta (the rows of D are the connections' w, in the description's
 order) with theta = T q the unique state with D theta = q and r^T M theta = 0. Static
 torques: an inertia's ``torque`` (signed) less its ``drag``, which resists the rotation
-(its sign follows r: the driven side of a mesh turns the other way).
+the torques drive (its sign follows r, the driven side of a mesh turning the other way,
+and the sense of sum_j r_j torque_j: :func:`static_loads`).
 
 **The model seam.** Every driveline-level entry point (``hbm_response``, ``hbm_sweep``,
 ``simulate``, ``simulate_sweep``, ``bifurcation``, ``rattle_map``, ``orbit_response``,
@@ -185,8 +186,7 @@ class Driveline:
         self.D = np.vstack([self.w[c["name"]] for c in conns])
         A = np.vstack([self.D, self.r @ self.M])
         self.T = np.linalg.solve(A, np.vstack([np.eye(n - 1), np.zeros((1, n - 1))]))
-        self.loads = np.array([i["torque"] - i["drag"] * math.copysign(1.0, r)
-                               for i, r in zip(s["inertia"], self.r)])
+        self.loads = static_loads(s["inertia"], self.r)
 
     # ------------------------------------------------------------------- the seam
     @property
@@ -335,6 +335,21 @@ class Driveline:
         return make_system(Mq, Cq, Kq, elements, F0=T.T @ self.loads, harmonics=harmonics,
                            x_scale=np.array(x_scale), names=names, outputs=outputs,
                            omega_ref=self.omega_n, observed=self.observable)
+
+
+def drag_direction(inertia, r) -> float:
+    """+1 or -1: the sense of the rigid rotation the static torques drive (the sign of
+    sum_j r_j torque_j; +1 when they do none), which every drag resists."""
+    drive = sum(rj * i["torque"] for i, rj in zip(inertia, r))
+    return -1.0 if drive < 0 else 1.0
+
+
+def static_loads(inertia, r) -> np.ndarray:
+    """The static torque on each inertia: its ``torque`` less its ``drag``, which resists
+    the rotation (module docstring): -drag * s * sign(r_j), s = :func:`drag_direction`."""
+    s = drag_direction(inertia, r)
+    return np.array([i["torque"] - i["drag"] * (s * math.copysign(1.0, rj))
+                     for i, rj in zip(inertia, r)])
 
 
 def _rigid_mode(n, edges):

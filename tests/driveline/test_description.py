@@ -160,6 +160,17 @@ def _raw():
     (lambda r: r["excitation"][0].update(on="engine"),
      r"^u.toml: excitation 'engine' \(excitation\[0\]\): on: must name an inertia"),
     (lambda r: r.update(zeta=1.5), r"^u.toml: zeta: must be a number in \[0, 1\)"),
+    (lambda r: r.update(format=True), r"^u.toml: format: must be 1"),
+    (lambda r: r["connection"][1].update(name="mesh.u"),
+     r"^u.toml: connection 'mesh.u' \(connection\[1\]\): name: 'mesh.u': an entry name "
+     r"may not contain"),
+    (lambda r: r["inertia"][2].update(drag=5.0),
+     r"^u.toml: balance: 'wheel' closes the load balance, so its drag is computed"),
+    (lambda r: r["inertia"][1].update(drag=1.0),
+     r"^u.toml: balance: closing the load balance needs wheel.drag = -0.933333 N m, a "
+     r"drive, not a drag"),
+    (lambda r: r["inertia"][1].update(J=10 ** 400),
+     r"^u.toml: inertia 'pinion' \(inertia\[1\]\): J: must be a positive finite number"),
 ])
 def test_errors_name_file_entry_and_field(edit, message):
     raw = _raw()
@@ -168,10 +179,43 @@ def test_errors_name_file_entry_and_field(edit, message):
         build(raw, "u.toml")
 
 
+def test_drag_direction_does_not_depend_on_the_order_of_the_inertias():
+    """A drag resists the rotation the static torques drive, whichever inertia is listed
+    first (the rigid-body mode is normalised on the first one)."""
+    raw = _raw()
+    raw.pop("balance")
+    raw["inertia"][1]["drag"] = 0.1
+    a = build(raw, "u.toml")
+    raw["inertia"] = raw["inertia"][::-1]
+    b = build(raw, "u.toml")
+    np.testing.assert_allclose(a.loads, b.loads[::-1], rtol=1e-15)
+    assert a.loads[1] == -0.1       # the pinion (r > 0) is held back
+    # the package's own description of the paper (tuples) builds as it is
+    from geardyn.driveline.model import paper_description
+    spec = dict(paper_description(PAPER), format=1, balance=None)
+    assert_same_system(build(spec).system(), geardyn.Driveline(PAPER).system(), 0.0)
+
+
+def test_a_ratio_needs_a_nonzero_nominal_value(user):
+    with pytest.raises(ValueError, match=r"^parameter: 'engine.phase' has the nominal value "
+                                         r"0.0: a ratio of it cannot vary it"):
+        geardyn.bifurcation(user, "engine.phase", 0.5, 1.5)
+    assert "wheel.drag" not in user.parameters          # closed by the balance
+    assert "mesh.sigma" in user.parameters and \
+        "mesh.sigma" not in geardyn.load_driveline("gear_pair").parameters   # inf
+
+
 def test_load_errors(tmp_path):
     with pytest.raises(ValueError, match=r"^name_or_path: 'nope' is neither a packaged "
                                          r"driveline \(gear_pair, paper\) nor a file$"):
         geardyn.load_driveline("nope")
+    (tmp_path / "x.yaml").write_text("format: 1\n")
+    with pytest.raises(DescriptionError, match=r"^x.yaml: a description is a .toml or .json "
+                                               r"file$"):
+        geardyn.load_driveline(tmp_path / "x.yaml")
+    (tmp_path / "latin.toml").write_bytes(b"name = '\xe9'\n")
+    with pytest.raises(DescriptionError, match=r"^latin.toml: not UTF-8 text"):
+        geardyn.load_driveline(tmp_path / "latin.toml")
     (tmp_path / "broken.toml").write_text("format = 1\nname = \n")
     with pytest.raises(DescriptionError, match=r"^broken.toml: not a valid TOML file"):
         geardyn.load_driveline(tmp_path / "broken.toml")
