@@ -283,25 +283,44 @@ def write_report(out_dir, runs: list[dict] | None = None) -> Path:
 
 
 EARLIER_FILE = Path(__file__).with_name("data") / "claims_earlier_reading.csv"
+SYMMETRIC_FILE = Path(__file__).with_name("data") / "claims_symmetric_eq6.csv"
+# the recorded readings REPORT.md shows beside the claims: (file, title, text, column)
+READINGS = (
+    (EARLIER_FILE, "The same claims under the earlier reading of N_max",
+     "geardyn read N_max as the number of harmonics of omega/eta until this version (the "
+     "paper's N_max = 6, eta = 2 was then computed with harmonics up to 3 omega); it now "
+     "reads N_max as the highest harmonic of omega (up to 6 omega), docs/model.md "
+     "section 12. The values under the earlier reading were measured by geardyn at commit "
+     "677e9ad and are recorded, not recomputed; the earlier reading is reached today as "
+     "N_max/eta (e.g. nmax=3, eta=2).", "under the earlier reading"),
+    (SYMMETRIC_FILE, "The same claims under the symmetric reading of Eq. (6)",
+     "Eq. (6) as printed leaves a rate-independent torque +-(H(i) - H(1))/2 in the outer "
+     "clutch stages; the symmetric reading drops it (T_H odd in the rate, docs/model.md "
+     "section 5). The values under the symmetric reading were measured by a full "
+     "`python reproduce.py --hysteresis symmetric` and are recorded, not recomputed "
+     "(the commit and date are in the file); the measured column above is Eq. (6) as "
+     "printed, the default.", "under the symmetric reading"),
+)
 
 
 def earlier_reading_section(st: pd.DataFrame) -> list[str]:
-    """Lines of the section comparing every claim's value with its value under the earlier
-    reading of the harmonic basis (docs/model.md, section 12; recorded values, not
-    recomputed: ``geardyn/pipeline/data/claims_earlier_reading.csv``)."""
+    """Lines of the sections comparing every claim's value with its value under another
+    reading (:data:`READINGS`: the earlier harmonic basis, docs/model.md section 12; the
+    symmetric Eq. (6), section 5), recorded values from ``geardyn/pipeline/data/``."""
+    L = []
+    for path, title, text, column in READINGS:
+        L += _reading_section(st, path, title, text, column)
+    return L
+
+
+def _reading_section(st, path, title, text, column) -> list[str]:
     try:
-        old = pd.read_csv(EARLIER_FILE, comment="#", dtype=str, keep_default_na=False)
+        old = pd.read_csv(path, comment="#", dtype=str, keep_default_na=False)
     except OSError:
         return []
     old = old.set_index("id")
-    L = ["", "## The same claims under the earlier reading of N_max", "",
-         "geardyn read N_max as the number of harmonics of omega/eta until this version (the "
-         "paper's N_max = 6, eta = 2 was then computed with harmonics up to 3 omega); it now "
-         "reads N_max as the highest harmonic of omega (up to 6 omega), docs/model.md "
-         "section 12. The values under the earlier reading were measured by geardyn at commit "
-         "677e9ad and are recorded, not recomputed; the earlier reading is reached today as "
-         "N_max/eta (e.g. nmax=3, eta=2).", "",
-         "| id | measured now | status now | under the earlier reading | status then |",
+    L = ["", f"## {title}", "", text, "",
+         f"| id | measured now | status now | {column} | its status |",
          "|---|---|---|---|---|"]
     for _, r in st.iterrows():
         o = old.loc[r["id"]] if r["id"] in old.index else None

@@ -55,6 +55,23 @@ def test_claims_table_is_complete_and_parsable():
         assert claims.evaluate(r["check"], r["paper_value"], dummy) in claims.STATUSES
 
 
+def test_recorded_readings_cover_the_claims():
+    """REPORT.md's sections of recorded readings (geardyn.pipeline.report.READINGS: the
+    earlier harmonic basis, the symmetric Eq. (6)) hold one row per claim with a known
+    status, and each section is drawn with every claim."""
+    from geardyn.pipeline import report
+    ids = set(claims.load_claims()["id"])
+    st = pd.DataFrame({"id": sorted(ids), "measured": "1", "status": "reproduced"})
+    for path, title, _, column in report.READINGS:
+        rec = pd.read_csv(path, comment="#", dtype=str, keep_default_na=False)
+        assert not rec["id"].duplicated().any(), path.name
+        assert set(rec["id"]) <= ids and len(set(rec["id"]) & ids) >= len(ids) - 2, path.name
+        assert set(rec["status"]) <= set(claims.STATUSES) | {"not run"}, path.name
+        lines = report._reading_section(st, path, title, "", column)
+        assert lines[1] == f"## {title}" and sum(ln.startswith("| ") for ln in lines) \
+            == len(ids) + 1
+
+
 def _sweep(x, y, jump_rows):
     return pd.DataFrame({"wbar": x, "d4_max": y, "d4_mean": y, "d4_min": y,
                          "jump": [i in jump_rows for i in range(len(x))]})
