@@ -16,7 +16,7 @@ is written atomically (temporary file, then rename).
 
 ``--quick``: coarse checks, same HBM results: NS at 7 frequencies (0.86-0.98) instead of
 51 for Figs. 3/4, no N_max = 12 comparison and no true-orbit traces, Fig. 5 without
-N_max = 12, the bifurcation NS cross-checks at the nominal ratio only and no NS threshold scan, the
+N_max = 12, no NS sweeps for Figs. 6-10, the bifurcation NS cross-checks at the nominal ratio only and no NS threshold scan, the
 HBM rattle maps on 6 x 11 instead of 31 x 101 points and the NS one on 3 x 4 instead of 11 x 26;
 statuses are then indicative only.
 
@@ -76,7 +76,7 @@ NOTEBOOK_DIR = ROOT / "notebooks"
 # --quick, described in these words here (--help), in the module docstring and the README
 QUICK_HELP = ("coarse checks, same HBM results: NS at 7 frequencies (0.86-0.98) instead of "
               "51 for Figs. 3/4, no N_max = 12 comparison and no true-orbit traces, Fig. 5 "
-              "without N_max = 12, "
+              "without N_max = 12, no NS sweeps for Figs. 6-10, "
               "the bifurcation NS cross-checks at the nominal ratio only and no NS "
               "threshold scan, the HBM rattle maps on 6 x 11 instead of 31 x 101 points and "
               "the NS one on 3 x 4 instead of 11 x 26; "

@@ -50,21 +50,25 @@ def return_check_cost(br, n=40):
     return float(np.median(times))
 
 
-def hill_cost(br):
-    """Hill eigenproblems alone on a traced branch: each point's Jacobian is rebuilt and its
-    Hill problem timed serially (one thread). Returns (total s, median s per point); checks
+def verdict_cost(br, stability="hill"):
+    """The stability verdict's problems alone on a traced branch (``stability``: "hill" or
+    "floquet", the one the branch was traced with): each point's Jacobian is rebuilt and
+    its verdict timed serially (one thread). Returns (total s, median s per point); checks
     that the exponents are the ones the continuation stored."""
-    from geardyn.engine import hbm, hill
+    from geardyn.engine import hbm
+    from geardyn.engine import stability as st
+    verdict = st.choose(stability)
     Fhat = br.basis.forcing(br.system)
     times = []
     for i in range(len(br)):
         _, J, _, aux = hbm.residual(br.system, br.basis, br.X[i], br.w[i], Fhat)
         t = time.perf_counter()
-        ex = hill.floquet_exponents(br.system, br.basis, br.w[i], J, aux[1])
+        ex = verdict.exponents(br.system, br.basis, br.w[i], br.X[i], J, aux[1])
         times.append(time.perf_counter() - t)
         if br.exponents[i] is not None and not np.allclose(ex, br.exponents[i], rtol=1e-6,
                                                            atol=1e-9 * br.w[i], equal_nan=True):
-            raise RuntimeError(f"hill_cost: point {i} gives other exponents than the branch")
+            raise RuntimeError(f"verdict_cost: point {i} gives other {verdict.name} exponents "
+                               f"than the branch")
     return float(np.sum(times)), float(np.median(times))
 
 
@@ -132,7 +136,7 @@ def main(argv=None):
             t0 = time.perf_counter()
             solve_and_continue(sys_, 0.80, 1.00, nmax=nmax, eta=2, stability=False, **extra)
             cont.append(time.perf_counter() - t0)
-        t_hill, per = hill_cost(br)
+        t_hill, per = verdict_cost(br, "hill")
         summary[f"hbm_n{nmax}"].update(floor_line(f"N_max={nmax}", statistics.median(cont),
                                                   t_hill, per, len(br), med))
     if not a.skip_ns:

@@ -10,16 +10,17 @@ codes, continued through both folds. In one run this script
 2. loads the exact shooting reference (benchmarks/peer_reference.json; computed by
    peer_reference.py if missing, about a minute);
 3. times geardyn.solve_and_continue (warm-up, then the median of ``--repeat`` runs,
-   with Hill stability on), when that function exists, else says it is skipped, with two
+   with the stability verdict ``--stability`` at every point: Floquet's, geardyn's
+   default, or Hill's), when that function exists, else says it is skipped, with two
    step settings (``SETTINGS``: geardyn's default step control, and larger steps), and
-   splits the time: the continuation alone, the Hill problems alone (serially);
+   splits the time: the continuation alone, the verdict's problems alone (serially);
 4. runs the pyHarm side as a subprocess of the benchmark-only venv
    (benchmarks/.venv-pyharm, made by setup_pyharm_env.sh) with its best settings;
 5. prints both times, the ratio pyHarm / geardyn, and the agreement of the two branches
    (peak amplitude, fold w) with each other and with the reference; the last line is
    one JSON object with all figures.
 
-    /tmp/venv/bin/python benchmarks/bench_peer.py --nt 256
+    python benchmarks/bench_peer.py --nt 256 [--stability hill]
 """
 import argparse
 import json
@@ -129,12 +130,12 @@ SETTINGS = {"default": dict(lam_scale=1.0, ds_max=0.2),
             "large": dict(lam_scale=1.0, ds_max=1.0, max_angle=0.8, target_iter=6)}
 
 
-def run_geardyn(nt, repeat, settings="default"):
+def run_geardyn(nt, repeat, settings="default", verdict="floquet"):
     import geardyn
     if not hasattr(geardyn, "solve_and_continue"):
         return None, "geardyn.solve_and_continue does not exist yet: geardyn side skipped"
 
-    def once(stability=True):
+    def once(stability=verdict):
         t0 = time.perf_counter()
         system = make_geardyn_system()
         res = geardyn.solve_and_continue(system, P.W_START, P.W_END, nmax=P.NMAX, eta=P.ETA,
@@ -151,19 +152,19 @@ def run_geardyn(nt, repeat, settings="default"):
     for _ in range(repeat):
         t, res = once()
         times.append(t)
-    # where the time goes: the continuation alone, and the Hill problems alone (serially)
+    # where the time goes: the continuation alone, and the verdict's problems alone (serially)
     t_cont = statistics.median(once(stability=False)[0] for _ in range(repeat))
-    from bench_hbm import hill_cost
-    t_hill, hill_pp = hill_cost(res)
+    from bench_hbm import verdict_cost
+    t_verdict, verdict_pp = verdict_cost(res, verdict)
     w, amp, stable = geardyn_branch(res)
     fig = P.branch_figures(w, amp)
     # geardyn's own fold location: cubic Hermite interpolation between the two points whose
     # tangents' w-components differ in sign (geardyn.engine.curves.fold_points), all folds
     from geardyn.engine.curves import fold_points
     refined = [d["p"] for d in fold_points(res, 1.0)]
-    out = dict(code="geardyn", settings=dict(name=settings, **SETTINGS[settings]),
-               continuation_alone_s=t_cont, hill_alone_cpu_s=t_hill,
-               hill_ms_per_point=hill_pp * 1e3,
+    out = dict(code="geardyn", settings=dict(name=settings, **SETTINGS[settings]), stability=verdict,
+               continuation_alone_s=t_cont, verdict_alone_cpu_s=t_verdict,
+               verdict_ms_per_point=verdict_pp * 1e3,
                version=geardyn.__version__, seconds_median=statistics.median(times),
                seconds_all=times, seconds_warmup=t_warm, n_points=fig["n_points"],
                amp_max=fig["amp_max"], amp_peak=fig["amp_peak"], w_at_amp_max=fig["w_at_amp_max"],
@@ -230,6 +231,8 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=5, help="timed runs after a warm-up")
     ap.add_argument("--recompute-reference", action="store_true")
     ap.add_argument("--pyharm-args", default="", help="extra arguments for peer_pyharm.py")
+    ap.add_argument("--stability", choices=("floquet", "hill"), default="floquet",
+                    help="geardyn's verdict at every point (default: floquet, geardyn's default)")
     a = ap.parse_args(argv)
 
     law = check_gear_law()
@@ -240,8 +243,8 @@ def main(argv=None):
           f"{ref['fold_w_min']:.5f} (amp {ref['fold_amp_min']:.4f}); peak amp {ref['amp_peak']:.5f} "
           f"at w = {ref['w_at_peak']:.5f}")
 
-    gd, gd_msg = run_geardyn(a.nt, a.repeat)
-    gl, gl_msg = run_geardyn(a.nt, a.repeat, "large")
+    gd, gd_msg = run_geardyn(a.nt, a.repeat, verdict=a.stability)
+    gl, gl_msg = run_geardyn(a.nt, a.repeat, "large", verdict=a.stability)
     ph, ph_msg = run_pyharm(a.nt, a.repeat, a.pyharm_args.split())
     rows = []
     for name, out, msg in (("geardyn", gd, gd_msg), ("gd-large", gl, gl_msg),
@@ -262,14 +265,14 @@ def main(argv=None):
         print(f"{'':8s} vs reference: d(peak amp) = {out['amp_peak'] - ref['amp_peak']:+.2e}, "
               f"d(fold max) = {_fold(out, 'max') - ref['fold_w_max']:+.2e}, "
               f"d(fold min) = {_fold(out, 'min') - ref['fold_w_min']:+.2e}")
-        if "hill_alone_cpu_s" in out:
+        if "verdict_alone_cpu_s" in out:
             print(f"{'':8s} settings {out['settings']}: continuation alone "
-                  f"{out['continuation_alone_s']:.4f} s, Hill alone {out['hill_alone_cpu_s']:.4f} s "
-                  f"CPU ({out['hill_ms_per_point']:.2f} ms per point); folds refined by "
+                  f"{out['continuation_alone_s']:.4f} s, {out['stability']} alone {out['verdict_alone_cpu_s']:.4f} s "
+                  f"CPU ({out['verdict_ms_per_point']:.2f} ms per point); folds refined by "
                   f"geardyn.engine.curves.fold_points (Hermite): "
                   + ", ".join(f"{f:.6f}" for f in out["folds_refined"])
                   + f"; reference {ref['fold_w_max']:.6f}, {ref['fold_w_min']:.6f}")
-    summary = dict(nt=a.nt, nmax=P.NMAX, gear_law=law,
+    summary = dict(nt=a.nt, nmax=P.NMAX, gear_law=law, stability=a.stability,
                    reference={k: ref[k] for k in ("fold_w_max", "fold_w_min", "amp_peak")},
                    geardyn=gd if gd is not None else gd_msg,
                    geardyn_large=gl if gl is not None else gl_msg,
@@ -279,18 +282,18 @@ def main(argv=None):
         agree = dict(amp_peak=gd["amp_peak"] - ph["amp_peak"],
                      fold_max=_fold(gd, "max") - _fold(ph, "max"),
                      fold_min=_fold(gd, "min") - _fold(ph, "min"))
-        print(f"ratio pyHarm / geardyn = {ratio:.1f}x (target >= 5x, geardyn with Hill stability)")
+        print(f"ratio pyHarm / geardyn = {ratio:.1f}x (target >= 5x, geardyn with {a.stability}'s verdict)")
         print(f"geardyn - pyHarm: peak amp {agree['amp_peak']:+.2e}, fold w {agree['fold_max']:+.2e}, "
               f"{agree['fold_min']:+.2e}")
         summary.update(ratio=ratio, geardyn_minus_pyharm=agree)
         if gl is not None:
             ratio_l = ph["seconds_median"] / gl["seconds_median"]
-            # with Hill at every point of geardyn's branch, pyHarm's time over geardyn's Hill
-            # time alone bounds the ratio on one core
-            bound = ph["seconds_median"] / min(gd["hill_alone_cpu_s"], gl["hill_alone_cpu_s"])
+            # with the verdict at every point of geardyn's branch, pyHarm's time over the
+            # verdict's time alone bounds the ratio on one core
+            bound = ph["seconds_median"] / min(gd["verdict_alone_cpu_s"], gl["verdict_alone_cpu_s"])
             print(f"ratio pyHarm / geardyn (large steps) = {ratio_l:.1f}x; pyHarm over geardyn's "
-                  f"Hill problems alone (fewest points) = {bound:.1f}x")
-            summary.update(ratio_large=ratio_l, ratio_bound_hill_one_core=bound)
+                  f"{a.stability} problems alone (fewest points) = {bound:.1f}x")
+            summary.update(ratio_large=ratio_l, ratio_bound_verdict_one_core=bound)
     print(json.dumps(summary))
     return summary
 

@@ -676,18 +676,68 @@ def cross_check(df: pd.DataFrame, ratios=None, params: Parameters | None = None,
     return out
 
 
-def ns_impact_scan(df: pd.DataFrame, side: str, ratios=None, n: int = 8,
-                   params: Parameters | None = None, **ns_options) -> pd.DataFrame:
-    """Impact regime of the time integration started on the high branch, over ratios.
+def same_motion(a, b, land_tol_mm: float = LAND_TOL_MM) -> bool:
+    """Whether two NS runs (rows of :func:`cross_check`) ended on the same motion.
 
-    At each ratio NS starts from the high-branch state (:func:`cross_check`'s "high"
-    start: the stable HBM solution of largest delta_4 peak-to-peak there, or the nominal
-    one where the branches have merged) and its regime over the recorded periods is
-    reported, settled or not. Default ratios: ``n`` evenly spaced from the nominal 1 (not
-    included) to the range end on ``side`` ("above" or "below"). The NS
-    no-impact threshold is bracketed in ``attrs["bracket"]``: (last scanned ratio where NS
-    impacts, next scanned ratio) on that side, (None, first) when NS impacts nowhere, and
-    (last, None) when it still impacts at the end.
+    They did when their (max, mean, min) of delta_4 agree to ``land_tol_mm`` (the
+    tolerance at which a motion has landed on an HBM solution), settled or not: a run that
+    stopped at its period cap within 1 um of the other's orbit is a long transient arriving
+    on it (one at zeta ratio 1.26 of Fig. 12 settles after 1072 periods). Beyond that, two
+    runs that did not settle (chaotic, quasi-periodic) are told apart by their impact
+    regime only, since the statistics of one chaotic motion over finitely many periods
+    differ from run to run by sampling; otherwise they are different motions."""
+    d = max(abs(float(a[k]) - float(b[k])) for k in ("ns_d4_max", "ns_d4_mean", "ns_d4_min"))
+    if d <= land_tol_mm:
+        return True
+    if not bool(a["converged"]) and not bool(b["converged"]):
+        return a["ns_regime"] == b["ns_regime"]
+    return False
+
+
+def _coexisting(cc: pd.DataFrame, land_tol_mm: float) -> dict:
+    """{ratio: whether NS from the low and the high start ended on different motions}
+    over the ratios of a :func:`cross_check` table (False where it ran one start only)."""
+    out = {}
+    for r, g in cc.groupby("ratio", sort=False):
+        low, high = g[g["start"] == "low"], g[g["start"] == "high"]
+        out[float(r)] = bool(len(low) and len(high)) and not same_motion(
+            low.iloc[-1], high.iloc[-1], land_tol_mm)
+    return out
+
+
+def _bracket(r, flags, before=None):
+    """(last ratio where ``flags`` holds, next ratio) along ``r`` (ordered from the nominal
+    outwards); (before, first) when it holds nowhere, (last, None) when it holds at the end."""
+    flags = np.asarray(flags, bool)
+    if not flags.any():
+        return (before, float(r[0]))
+    if flags[-1]:
+        return (float(r[np.flatnonzero(flags)[-1]]), None)
+    j = int(np.flatnonzero(flags)[-1])
+    return (float(r[j]), float(r[j + 1]))
+
+
+def ns_impact_scan(df: pd.DataFrame, side: str, ratios=None, n: int = 8,
+                   params: Parameters | None = None, land_tol_mm: float = LAND_TOL_MM,
+                   **ns_options) -> pd.DataFrame:
+    """Impact regime of the time integration started on the high branch, over ratios, and
+    whether the motions from the two branches still differ there.
+
+    At each ratio NS starts from the low- and the high-branch states (:func:`cross_check`:
+    the stable HBM solutions of smallest and largest delta_4 peak-to-peak there, or the
+    nominal ones where the branches have merged). The rows are the high start's, with its
+    regime over the recorded periods, settled or not, and ``coexisting``: the two runs
+    ended on different motions (:func:`same_motion`). Default ratios: ``n`` evenly spaced
+    from the nominal 1 (not included) to the range end on ``side`` ("above" or "below").
+
+    Two thresholds of the true motion are bracketed on the scanned ratios:
+    ``attrs["bracket"]`` (no impact: the last ratio where NS from the high branch impacts,
+    next ratio; (None, first) when it impacts nowhere, (last, None) when it still impacts
+    at the end) and ``attrs["single_bracket"]`` (one motion: the last ratio where the
+    motions differ, next ratio; (1, first) when they differ at none of the scanned ratios
+    but two stable solutions coexist at the nominal ratio, (None, first) when they do not;
+    (last, None) when they still differ at the end). :func:`locate_ns_threshold` locates
+    either inside its bracket.
     """
     parameter = df.attrs["parameter"]
     _check_side(side)
@@ -696,50 +746,58 @@ def ns_impact_scan(df: pd.DataFrame, side: str, ratios=None, n: int = 8,
         end = hi if side == "above" else lo
         ratios = np.linspace(1.0, end, int(n) + 1)[1:]
     ratios = sorted((float(r) for r in ratios), reverse=(side == "below"))
-    cc = cross_check(df, ratios=ratios, params=params, **ns_options)
+    cc = cross_check(df, ratios=ratios, params=params, land_tol_mm=land_tol_mm, **ns_options)
+    coexisting = _coexisting(cc, land_tol_mm)
     high = cc[cc["start"] == "high"] if (cc["start"] == "high").any() else cc
     high = high.drop_duplicates("ratio", keep="last").reset_index(drop=True)
-    imp = (high["ns_regime"] != "none").to_numpy()
+    high["coexisting"] = [coexisting[float(r)] for r in high["ratio"]]
     r = high["ratio"].to_numpy(float)
-    if not imp.any():
-        bracket = (None, float(r[0]))
-    elif imp[-1]:
-        bracket = (float(r[np.flatnonzero(imp)[-1]]), None)
-    else:
-        j = int(np.flatnonzero(imp)[-1])
-        bracket = (float(r[j]), float(r[j + 1]))
-    high.attrs.update(side=side, bracket=bracket, parameter=parameter)
+    two_nominal = sum(bool(s.get("stable")) for s in df.attrs["starts"] if s.get("ratio", 1.0) == 1.0) >= 2
+    high.attrs.update(side=side, parameter=parameter, land_tol_mm=land_tol_mm,
+                      bracket=_bracket(r, high["ns_regime"] != "none"),
+                      single_bracket=_bracket(r, high["coexisting"], 1.0 if two_nominal else None))
     return high
 
 
+NS_CONDITIONS = ("no_impact", "single_solution")
+
+
 def locate_ns_threshold(df: pd.DataFrame, bracket, xtol: float = 0.01,
-                        params: Parameters | None = None, **ns_options) -> dict:
-    """The NS no-impact threshold inside a bracket of :func:`ns_impact_scan`, by bisection:
-    at the middle of (last impacting ratio, next non-impacting ratio) NS is started from
-    the high-branch state (:func:`cross_check`'s "high" start) and the bracket end of the
-    same regime kind moves there, until its width is at most ``xtol``. Returns ``ratio``
-    (the middle of the final bracket), ``bracket``, ``evaluations``, and the rows of the
-    evaluations. A motion impacts when its regime over the recorded periods is not "none",
-    settled or not (as the scan counts it)."""
+                        params: Parameters | None = None, condition: str = "no_impact",
+                        land_tol_mm: float = LAND_TOL_MM, **ns_options) -> dict:
+    """A threshold of the true motion inside a bracket of :func:`ns_impact_scan`, by
+    bisection: at the middle of the bracket NS is started from the low- and high-branch
+    states (:func:`cross_check`) and the bracket end of the same kind moves there, until
+    its width is at most ``xtol``. ``condition`` "no_impact" (``attrs["bracket"]``): the
+    end where NS from the high branch impacts (regime over the recorded periods not
+    "none", settled or not, as the scan counts it) against the end where it does not;
+    "single_solution" (``attrs["single_bracket"]``): the end where the two runs end on
+    different motions (:func:`same_motion`) against the end where they end on one.
+    Returns ``ratio`` (the middle of the final bracket), ``bracket``, ``evaluations``, and
+    the rows of the evaluations (the high start's, with ``coexisting``)."""
+    if condition not in NS_CONDITIONS:
+        raise ValueError(f"condition: must be one of {NS_CONDITIONS}, got {condition!r}")
     a, b = bracket
     if a is None or b is None:
         raise ValueError(f"bracket: both ends needed, got {bracket!r}")
     xtol = float(xtol)
     if not (xtol > 0 and np.isfinite(xtol)):
         raise ValueError(f"xtol: must be a positive number, got {xtol!r}")
-    impacting_end, clean_end = float(a), float(b)
+    holds_end, clean_end = float(a), float(b)
     rows = []
-    while abs(clean_end - impacting_end) > xtol:
-        mid = 0.5 * (impacting_end + clean_end)
-        cc = cross_check(df, ratios=[mid], params=params, **ns_options)
+    while abs(clean_end - holds_end) > xtol:
+        mid = 0.5 * (holds_end + clean_end)
+        cc = cross_check(df, ratios=[mid], params=params, land_tol_mm=land_tol_mm, **ns_options)
         high = cc[cc["start"] == "high"] if (cc["start"] == "high").any() else cc
-        row = high.iloc[-1]
-        rows.append(row.to_dict())
-        if row["ns_regime"] != "none":
-            impacting_end = mid
+        row = high.iloc[-1].to_dict()
+        row["coexisting"] = _coexisting(cc, land_tol_mm)[mid]
+        rows.append(row)
+        holds = row["ns_regime"] != "none" if condition == "no_impact" else row["coexisting"]
+        if holds:
+            holds_end = mid
         else:
             clean_end = mid
-    lo, hi = sorted((impacting_end, clean_end))
+    lo, hi = sorted((holds_end, clean_end))
     return dict(ratio=0.5 * (lo + hi), bracket=(lo, hi), evaluations=len(rows), rows=rows)
 
 

@@ -790,40 +790,111 @@ def simulate_sweep(params, wbar, direction="up", x0=None, progress=True, interva
     return df
 
 
-def locate_sweep_jump(params, wbar_before, wbar_after, state, d4_max_before, d4_max_after,
-                      xtol=1e-4, **options) -> dict:
-    """Where an NS sweep jumps between two of its frequencies, located by bisection.
+def locate_sweep_switch(params, wbar_before, wbar_after, state, switched, xtol=1e-4,
+                        **options) -> dict:
+    """Where an NS sweep switches between two of its frequencies, located by bisection.
 
-    A sweep row's statistics are those of the steady motion reached *from the previous
-    frequency's state*, so the jump frequency of a slow sweep lies between the two rows;
-    read off the grid it moves with the grid. Here the bracket [wbar_before, wbar_after]
-    (the rows around the jump: their frequencies, d4_max in mm, and the Poincaré
-    ``state`` the sweep had at wbar_before) is halved: at its middle the motion is settled
-    (:func:`steady_state`, the same ``options``) starting from the state before the jump;
-    it has jumped when its d4_max lies nearer to d4_max_after than to d4_max_before, and
-    the bracket moves accordingly (the state carried along the un-jumped side, as a slow
-    sweep would). Returns ``at`` (the middle of the final bracket, width <= ``xtol``),
-    ``bracket``, ``evaluations``, ``d4_max_before``, ``d4_max_after``.
+    A sweep row is the steady motion reached *from the previous frequency's state*, so
+    whatever changes between two rows of a slow sweep (a jump, the impact regime) changes
+    somewhere between them; read off the grid it moves with the grid. Here the bracket
+    [wbar_before, wbar_after] (the two rows' frequencies, and the Poincaré ``state`` the
+    sweep had at wbar_before) is halved: at its middle the motion is settled
+    (:func:`steady_state`, the same ``options``) from the state of the un-switched side,
+    and ``switched(row)`` (the row as a dict) says whether it has switched; the bracket
+    moves accordingly, the state carried along the un-switched side as a slow sweep would.
+    Returns ``at`` (the middle of the final bracket, width <= ``xtol``), ``bracket``,
+    ``evaluations``.
     """
     xtol = float(xtol)
     if not (xtol > 0 and np.isfinite(xtol)):
         raise ValueError(f"xtol: must be a positive number, got {xtol!r}")
+    if not callable(switched):
+        raise ValueError(f"switched: must be a function of a row, got {switched!r}")
     a, b = _check_wbar(wbar_before), _check_wbar(wbar_after)
     if a == b:
         raise ValueError("wbar_after: must differ from wbar_before")
-    before, after = float(d4_max_before), float(d4_max_after)
     state = np.asarray(state, float)
     n = 0
     while abs(b - a) > xtol:
         mid = 0.5 * (a + b)
         row = steady_state(params, mid, x0=state, **options)
         n += 1
-        if abs(row["d4_max"] - after) < abs(row["d4_max"] - before):
+        if switched(row):
             b = mid
         else:
             a, state = mid, np.asarray(row["state"], float)
-    return dict(at=0.5 * (a + b), bracket=(min(a, b), max(a, b)), evaluations=n,
-                d4_max_before=before, d4_max_after=after)
+    return dict(at=0.5 * (a + b), bracket=(min(a, b), max(a, b)), evaluations=n)
+
+
+def locate_sweep_jump(params, wbar_before, wbar_after, state, d4_max_before, d4_max_after,
+                      xtol=1e-4, **options) -> dict:
+    """Where an NS sweep jumps between two of its frequencies (:func:`locate_sweep_switch`):
+    the motion has jumped when its d4_max (mm) lies nearer to ``d4_max_after`` than to
+    ``d4_max_before``. Returns ``at``, ``bracket``, ``evaluations``, ``d4_max_before``,
+    ``d4_max_after``.
+    """
+    before, after = float(d4_max_before), float(d4_max_after)
+    loc = locate_sweep_switch(
+        params, wbar_before, wbar_after, state,
+        lambda row: abs(row["d4_max"] - after) < abs(row["d4_max"] - before), xtol, **options)
+    return dict(loc, d4_max_before=before, d4_max_after=after)
+
+
+def _union(intervals):
+    """The union of closed intervals (lo, hi), sorted and merged."""
+    out = []
+    for lo, hi in sorted(intervals):
+        if out and lo <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], hi))
+        else:
+            out.append((lo, hi))
+    return out
+
+
+def ns_impact_intervals(params, wbar, directions=("up", "down"), xtol=1e-3, x0=None,
+                        **options) -> dict:
+    """The w_bar intervals where the NS motions of slow sweeps impact, their edges located.
+
+    Runs :func:`simulate_sweep` over the frequencies ``wbar`` in each of ``directions``
+    (from ``x0``, with the steady-state ``options``). Between two consecutive rows of a
+    sweep where the motion starts or stops impacting (regime ``"none"`` against
+    ``"single"``/``"double"``) the switch is located by :func:`locate_sweep_switch` to
+    ``xtol`` (the same options), so the intervals are the motion's, not the grid's; an
+    interval reaching the first or last row ends there (the range swept). A switch there
+    and back between two rows is not seen: the grid must be finer than the narrowest impact
+    or gap. Returns ``sweeps`` ({direction: table}), ``intervals`` (the union over the
+    sweeps, sorted), ``length`` (their total), ``edges`` ({direction: the located switches,
+    dicts of :func:`locate_sweep_switch` with ``impacts_after``}) and ``evaluations``
+    (steady states settled to locate them).
+    """
+    dirs = [directions] if isinstance(directions, str) else list(directions)
+    if not dirs or any(d not in ("up", "down") for d in dirs) or len(set(dirs)) < len(dirs):
+        raise ValueError(f"directions: 'up', 'down' or both, got {directions!r}")
+    xtol = check_number("xtol", xtol, positive=True)
+    found, edges, sweeps, n = [], {}, {}, 0
+    for d in dirs:
+        sw = simulate_sweep(params, wbar, direction=d, x0=x0, progress=False, **options)
+        sweeps[d] = sw
+        wb = sw["wbar"].to_numpy(float)
+        hit = (sw["regime"].astype(object) != "none").to_numpy(bool)
+        start, own = wb[0], []
+        for i in range(1, wb.size):
+            if hit[i] == hit[i - 1]:
+                continue
+            loc = locate_sweep_switch(
+                params, wb[i - 1], wb[i], sw["state"].iloc[i - 1],
+                lambda row, h=bool(hit[i]): (row["regime"] != "none") == h, xtol, **options)
+            n += loc["evaluations"]
+            own.append(dict(loc, impacts_after=bool(hit[i])))
+            if hit[i - 1]:
+                found.append((min(start, loc["at"]), max(start, loc["at"])))
+            start = loc["at"]
+        if hit[-1]:
+            found.append((min(start, wb[-1]), max(start, wb[-1])))
+        edges[d] = own
+    union = _union(found)
+    return dict(sweeps=sweeps, intervals=union, length=float(sum(hi - lo for lo, hi in union)),
+                edges=edges, evaluations=n)
 
 
 def harmonic_guess(params, wbar, state, basis, tol=1e-8) -> np.ndarray:

@@ -96,7 +96,6 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-import math
 import time
 
 import numpy as np

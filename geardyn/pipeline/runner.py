@@ -15,6 +15,8 @@ Worker side (:func:`worker_main`):
 * on SIGTERM, SIGINT or SIGHUP (or its parent's death) it stops its Jupyter kernel (the
   kernel runs in a session of its own: SIGTERM to its process group, SIGKILL after 2 s),
   removes the kernel's connection file and its staging folder, and exits (128 + signal).
+  A kernel that dies before its first reply (a TCP port taken by a kernel started at the
+  same moment) is started again, up to :data:`KERNEL_START_TRIES` times: no cell has run.
   A kernel whose worker died anyway (SIGKILL) exits by itself: ipykernel polls its
   parent (``JPY_PARENT_PID``) every second;
 * the notebook writes into a staging folder ``<out>/.staging/<run>.<pid>/``; only when
@@ -51,6 +53,7 @@ STOP_SIGNALS = tuple(s for s in (getattr(signal, "SIGTERM", None),
                                  getattr(signal, "SIGINT", None),
                                  getattr(signal, "SIGHUP", None)) if s is not None)
 KERNEL_GRACE = 2.0     # s a kernel gets between SIGTERM and SIGKILL
+KERNEL_START_TRIES = 3  # a kernel that dies before its first reply is started again (below)
 PARENT_POLL = 0.5      # s between the worker's checks that its parent is alive
 STAGING = ".staging"
 
@@ -447,9 +450,23 @@ def execute(spec: dict, emit) -> dict:
     log.propagate = False
     t0 = time.perf_counter()
     try:
-        pm.execute_notebook(str(nb_in), str(nb_tmp), parameters=spec["params"],
-                            kernel_name="python3", cwd=spec["cwd"], progress_bar=False,
-                            log_output=True)
+        for attempt in range(1, KERNEL_START_TRIES + 1):
+            try:
+                pm.execute_notebook(str(nb_in), str(nb_tmp), parameters=spec["params"],
+                                    kernel_name="python3", cwd=spec["cwd"],
+                                    progress_bar=False, log_output=True)
+                break
+            except RuntimeError as exc:
+                # Two kernels started at once can be given the same free TCP port by
+                # jupyter_client (it finds ports by binding and releasing them): the
+                # second dies on "Address already in use" before it answers, and no cell
+                # has run. Only that failure is retried, after a short pause.
+                if "before replying to kernel_info" not in str(exc) or \
+                        attempt == KERNEL_START_TRIES:
+                    raise
+                print(f"runner: the kernel died at start ({exc}); starting it again "
+                      f"({attempt + 1} of {KERNEL_START_TRIES})", file=sys.stderr, flush=True)
+                time.sleep(0.5 * attempt)
         missing = [f for f in spec["expected"] if f not in ("notebooks/" + nb_tmp.name,)
                    and not (staging / f).is_file()]
         if missing:

@@ -176,6 +176,60 @@ def test_ns_impact_scan_brackets_the_ns_threshold(tdu):
     # regime and numbers are those of the NS run (d4_min against b/2 - 0.1 um)
     for _, row in scan.iterrows():
         assert row["ns_regime"] == classify_regime(row["ns_d4_min"] * 1e-3, 1e-4)
+    # coexisting: the low and the high start's runs (the same cross-check) ended on
+    # different motions; the single-solution bracket follows those flags
+    cc = B.cross_check(tdu, ratios=[1.02, 1.1])
+    for r, row in zip(scan["ratio"], scan.itertuples()):
+        low = cc[(cc.ratio == r) & (cc.start == "low")].iloc[0]
+        high = cc[(cc.ratio == r) & (cc.start == "high")].iloc[0]
+        assert row.coexisting == (not B.same_motion(low, high))
+    flags = list(scan["coexisting"])
+    one = scan.attrs["single_bracket"]
+    if not any(flags):
+        assert one == (1.0, 1.02)          # two stable solutions coexist at the nominal ratio
+    elif flags[-1]:
+        assert one == (1.1, None)
+    else:
+        assert one == (1.02, 1.1)
+
+
+def _ns_row(d4, converged=True, regime="none"):
+    return {"ns_d4_max": d4[0], "ns_d4_mean": d4[1], "ns_d4_min": d4[2],
+            "converged": converged, "ns_regime": regime}
+
+
+def test_same_motion():
+    a = _ns_row((0.0512, 0.0507, 0.0503))
+    assert B.same_motion(a, _ns_row((0.0512 + 0.9e-3, 0.0507, 0.0503)))      # within 1 um
+    assert not B.same_motion(a, _ns_row((0.0512 + 1.1e-3, 0.0507, 0.0503)))
+    # a run stopped at its cap within 1 um of the other's orbit is arriving on it; one
+    # farther away is another motion; two unsettled ones differ by their regime only
+    assert B.same_motion(a, _ns_row((0.0512, 0.0507, 0.0503 + 0.5e-3), converged=False))
+    assert not B.same_motion(a, _ns_row((0.0512, 0.0507, 0.0503 + 2e-3), converged=False))
+    c1 = _ns_row((0.056, 0.034, -0.054), False, "double")
+    assert B.same_motion(c1, _ns_row((0.058, 0.031, -0.056), False, "double"))
+    assert not B.same_motion(c1, _ns_row((0.056, 0.045, 0.002), False, "single"))
+
+
+@pytest.mark.parametrize("condition", ["no_impact", "single_solution"])
+def test_locate_ns_threshold_bisects_to_the_switch(monkeypatch, condition):
+    """The bisection on a known switch: the cross-check replaced by one whose high start
+    impacts (and differs from the low start's motion) below ratio 1.2345."""
+    def fake(df, ratios, params=None, land_tol_mm=B.LAND_TOL_MM, **kw):
+        (r,) = ratios
+        rattles = r < 1.2345
+        high = _ns_row((0.056, 0.034, -0.054) if rattles else (0.0512, 0.0507, 0.0503),
+                       not rattles, "double" if rattles else "none")
+        low = _ns_row((0.0512, 0.0507, 0.0503))
+        return pd.DataFrame([{"ratio": r, "start": "low", **low}, {"ratio": r, "start": "high", **high}])
+    monkeypatch.setattr(B, "cross_check", fake)
+    loc = B.locate_ns_threshold(None, (1.1, 1.3), xtol=1e-4, condition=condition)
+    assert loc["bracket"][0] <= 1.2345 <= loc["bracket"][1]
+    assert loc["bracket"][1] - loc["bracket"][0] <= 1e-4
+    assert abs(loc["ratio"] - 1.2345) <= 0.5e-4
+    assert loc["evaluations"] == int(np.ceil(np.log2(0.2 / 1e-4)))
+    with pytest.raises(ValueError, match="condition: must be one of"):
+        B.locate_ns_threshold(None, (1.1, 1.3), condition="one_solution")
 
 
 def _s_curve(n=201, fold=True):

@@ -195,3 +195,43 @@ def test_verify_adds_the_return_residual():
     assert "return_residual" not in geardyn.hbm_response(p, 0.80, 0.81, verify=False).columns
     default = geardyn.hbm_response(p, 0.80, 0.81)        # the check is on by default
     assert {"return_residual", "orbit", "motion_ok", "mu_max"} <= set(default.columns)
+
+
+def test_ns_impact_intervals_locate_the_switches_of_each_sweep(monkeypatch):
+    """A hysteretic synthetic motion: from a motion that does not impact, the gear impacts
+    for 0.9123 <= w_bar <= 0.95; from one that impacts, down to 0.9011. The up-sweep's
+    interval is [0.9123, 0.95], the down-sweep's [0.9011, 0.95], the union the latter; the
+    edges are located to xtol between the grid's rows (step 0.01), carrying the state of
+    the un-switched side (else the down edge would be 0.9123)."""
+    import pandas as pd
+    from geardyn.driveline import response as R
+
+    def motion(w, state):
+        hit = 0.9123 <= w <= 0.95 or (state[0] > 0.5 and 0.9011 <= w <= 0.95)
+        return dict(wbar=w, regime="double" if hit else "none", state=np.array([float(hit)]))
+
+    def sweep(params, wbar, direction="up", **options):
+        s, rows = np.zeros(1), []
+        for w in (sorted(wbar) if direction == "up" else sorted(wbar)[::-1]):
+            rows.append(motion(w, s))
+            s = rows[-1]["state"]
+        return pd.DataFrame(rows)
+
+    monkeypatch.setattr(R, "steady_state", lambda params, w, x0=None, **o: motion(w, x0))
+    monkeypatch.setattr(R, "simulate_sweep", sweep)
+    grid = np.round(np.arange(0.85, 1.0001, 0.01), 6)
+    xtol = 1e-3
+    up = R.ns_impact_intervals(P, grid, directions="up", xtol=xtol)
+    (lo, hi), = up["intervals"]
+    assert abs(lo - 0.9123) <= xtol / 2 and abs(hi - 0.95) <= xtol / 2
+    assert [e["impacts_after"] for e in up["edges"]["up"]] == [True, False]
+    both = R.ns_impact_intervals(P, grid, xtol=xtol)
+    assert set(both["sweeps"]) == {"up", "down"}
+    (lo, hi), = both["intervals"]
+    assert abs(lo - 0.9011) <= xtol / 2 and abs(hi - 0.95) <= xtol / 2
+    assert abs(both["length"] - (0.95 - 0.9011)) <= xtol
+    assert both["evaluations"] == 4 * 4          # four edges, 0.01 -> <= 1e-3 in 4 halvings
+    with pytest.raises(ValueError, match="directions: 'up', 'down' or both"):
+        R.ns_impact_intervals(P, grid, directions=("up", "sideways"))
+    with pytest.raises(ValueError, match="xtol"):
+        R.ns_impact_intervals(P, grid, xtol=0)
