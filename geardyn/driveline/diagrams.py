@@ -676,6 +676,9 @@ def cross_check(df: pd.DataFrame, ratios=None, params: Parameters | None = None,
     return out
 
 
+IRREGULAR = ("chaotic", "quasi-periodic")
+
+
 def same_motion(a, b, land_tol_mm: float = LAND_TOL_MM) -> bool:
     """Whether two NS runs (rows of :func:`cross_check`) ended on the same motion.
 
@@ -683,13 +686,21 @@ def same_motion(a, b, land_tol_mm: float = LAND_TOL_MM) -> bool:
     tolerance at which a motion has landed on an HBM solution), settled or not: a run that
     stopped at its period cap within 1 um of the other's orbit is a long transient arriving
     on it (one at zeta ratio 1.26 of Fig. 12 settles after 1072 periods). Beyond that, two
-    runs that did not settle (chaotic, quasi-periodic) are told apart by their impact
-    regime only, since the statistics of one chaotic motion over finitely many periods
-    differ from run to run by sampling; otherwise they are different motions."""
-    d = max(abs(float(a[k]) - float(b[k])) for k in ("ns_d4_max", "ns_d4_mean", "ns_d4_min"))
+    irregular motions (``motion`` chaotic or quasi-periodic: bounded, stationary
+    statistics, no stable orbit found) are told apart by their impact regime only, since
+    the statistics of one chaotic motion over finitely many periods differ from run to run
+    by sampling; otherwise, a run not settled (a transient stopped at its cap) included,
+    they are different motions. A run without statistics (it failed) is an error, not a
+    motion."""
+    keys = ("ns_d4_max", "ns_d4_mean", "ns_d4_min")
+    for row in (a, b):
+        if not all(np.isfinite(float(row[k])) for k in keys):
+            raise ValueError(f"same_motion: an NS run has no statistics of delta_4 "
+                             f"({row.get('message', 'no message')!s})")
+    d = max(abs(float(a[k]) - float(b[k])) for k in keys)
     if d <= land_tol_mm:
         return True
-    if not bool(a["converged"]) and not bool(b["converged"]):
+    if a.get("motion") in IRREGULAR and b.get("motion") in IRREGULAR:
         return a["ns_regime"] == b["ns_regime"]
     return False
 
@@ -703,6 +714,16 @@ def _coexisting(cc: pd.DataFrame, land_tol_mm: float) -> dict:
         out[float(r)] = bool(len(low) and len(high)) and not same_motion(
             low.iloc[-1], high.iloc[-1], land_tol_mm)
     return out
+
+
+def _impacting(rows: pd.DataFrame):
+    """Whether each NS run of ``rows`` (rows of :func:`cross_check`) impacts; a run without
+    an impact regime (it failed, or recorded no period) is an error naming its ratio."""
+    bad = [float(r) for r, g in zip(rows["ratio"], rows["ns_regime"])
+           if g not in ("none", "single", "double")]
+    if bad:
+        raise ValueError(f"ns_impact_scan: the NS runs at ratio(s) {bad} have no impact regime")
+    return (rows["ns_regime"] != "none").to_numpy(bool)
 
 
 def _bracket(r, flags, before=None):
@@ -734,10 +755,12 @@ def ns_impact_scan(df: pd.DataFrame, side: str, ratios=None, n: int = 8,
     ``attrs["bracket"]`` (no impact: the last ratio where NS from the high branch impacts,
     next ratio; (None, first) when it impacts nowhere, (last, None) when it still impacts
     at the end) and ``attrs["single_bracket"]`` (one motion: the last ratio where the
-    motions differ, next ratio; (1, first) when they differ at none of the scanned ratios
-    but two stable solutions coexist at the nominal ratio, (None, first) when they do not;
-    (last, None) when they still differ at the end). :func:`locate_ns_threshold` locates
-    either inside its bracket.
+    motions differ, next ratio; when they differ at none of the scanned ratios, NS is run
+    from both nominal starts at ratio 1 too, ``attrs["coexisting_nominal"]``: (1, first)
+    when the motions differ there, (None, first) when they do not or only one stable HBM
+    solution starts them; (last, None) when they still differ at the end).
+    :func:`locate_ns_threshold` locates either inside its bracket. A run without an impact
+    regime (failed) is an error.
     """
     parameter = df.attrs["parameter"]
     _check_side(side)
@@ -752,10 +775,17 @@ def ns_impact_scan(df: pd.DataFrame, side: str, ratios=None, n: int = 8,
     high = high.drop_duplicates("ratio", keep="last").reset_index(drop=True)
     high["coexisting"] = [coexisting[float(r)] for r in high["ratio"]]
     r = high["ratio"].to_numpy(float)
-    two_nominal = sum(bool(s.get("stable")) for s in df.attrs["starts"] if s.get("ratio", 1.0) == 1.0) >= 2
+    nominal = None          # whether the NS motions differ at the nominal ratio itself
+    if not high["coexisting"].any():
+        # no scanned ratio has two motions: whether the nominal one has decides between
+        # (1, first) and (None, first), measured by NS, not assumed from the HBM verdict
+        two = sum(bool(s.get("stable")) for s in df.attrs["starts"] if s.get("ratio", 1.0) == 1.0) >= 2
+        nominal = bool(two) and all(_coexisting(
+            cross_check(df, ratios=[1.0], params=params, land_tol_mm=land_tol_mm, **ns_options),
+            land_tol_mm).values())
     high.attrs.update(side=side, parameter=parameter, land_tol_mm=land_tol_mm,
-                      bracket=_bracket(r, high["ns_regime"] != "none"),
-                      single_bracket=_bracket(r, high["coexisting"], 1.0 if two_nominal else None))
+                      bracket=_bracket(r, _impacting(high)), coexisting_nominal=nominal,
+                      single_bracket=_bracket(r, high["coexisting"], 1.0 if nominal else None))
     return high
 
 
@@ -790,9 +820,9 @@ def locate_ns_threshold(df: pd.DataFrame, bracket, xtol: float = 0.01,
         cc = cross_check(df, ratios=[mid], params=params, land_tol_mm=land_tol_mm, **ns_options)
         high = cc[cc["start"] == "high"] if (cc["start"] == "high").any() else cc
         row = high.iloc[-1].to_dict()
-        row["coexisting"] = _coexisting(cc, land_tol_mm)[mid]
+        (row["coexisting"],) = _coexisting(cc, land_tol_mm).values()
         rows.append(row)
-        holds = row["ns_regime"] != "none" if condition == "no_impact" else row["coexisting"]
+        holds = bool(_impacting(high.iloc[[-1]])[0]) if condition == "no_impact" else row["coexisting"]
         if holds:
             holds_end = mid
         else:

@@ -871,19 +871,33 @@ def ns_impact_intervals(params, wbar, directions=("up", "down"), xtol=1e-3, x0=N
     if not dirs or any(d not in ("up", "down") for d in dirs) or len(set(dirs)) < len(dirs):
         raise ValueError(f"directions: 'up', 'down' or both, got {directions!r}")
     xtol = check_number("xtol", xtol, positive=True)
+    for k in ("direction", "progress", "interval", "max_interval_periods"):
+        if k in options:
+            raise ValueError(f"{k}: not an option of ns_impact_intervals (its options are "
+                             "the steady state's, shared by the sweeps and the bisections)")
+    check_steady_options(dict(options))
+
+    def impacts(row, where):
+        """Whether a motion impacts; one without a regime (failed, no period recorded)
+        is an error, never counted either way."""
+        if row["regime"] not in ("none", "single", "double"):
+            raise ValueError(f"ns_impact_intervals: the NS motion at w_bar = {row['wbar']} "
+                             f"({where}) has no impact regime: {row.get('message', '')}")
+        return row["regime"] != "none"
+
     found, edges, sweeps, n = [], {}, {}, 0
     for d in dirs:
         sw = simulate_sweep(params, wbar, direction=d, x0=x0, progress=False, **options)
         sweeps[d] = sw
         wb = sw["wbar"].to_numpy(float)
-        hit = (sw["regime"].astype(object) != "none").to_numpy(bool)
+        hit = np.array([impacts(row, f"{d}-sweep") for _, row in sw.iterrows()], bool)
         start, own = wb[0], []
         for i in range(1, wb.size):
             if hit[i] == hit[i - 1]:
                 continue
             loc = locate_sweep_switch(
                 params, wb[i - 1], wb[i], sw["state"].iloc[i - 1],
-                lambda row, h=bool(hit[i]): (row["regime"] != "none") == h, xtol, **options)
+                lambda row, h=bool(hit[i]): impacts(row, "bisection") == h, xtol, **options)
             n += loc["evaluations"]
             own.append(dict(loc, impacts_after=bool(hit[i])))
             if hit[i - 1]:

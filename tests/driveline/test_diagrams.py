@@ -185,17 +185,22 @@ def test_ns_impact_scan_brackets_the_ns_threshold(tdu):
         assert row.coexisting == (not B.same_motion(low, high))
     flags = list(scan["coexisting"])
     one = scan.attrs["single_bracket"]
-    if not any(flags):
-        assert one == (1.0, 1.02)          # two stable solutions coexist at the nominal ratio
+    if not any(flags):                     # then NS decides at the nominal ratio itself
+        nominal = scan.attrs["coexisting_nominal"]
+        c1 = B.cross_check(tdu, ratios=[1.0])
+        assert nominal == (not B.same_motion(c1[c1.start == "low"].iloc[0],
+                                             c1[c1.start == "high"].iloc[0]))
+        assert one == ((1.0, 1.02) if nominal else (None, 1.02))
     elif flags[-1]:
         assert one == (1.1, None)
     else:
         assert one == (1.02, 1.1)
 
 
-def _ns_row(d4, converged=True, regime="none"):
+def _ns_row(d4, converged=True, regime="none", motion=None):
+    motion = motion or ("periodic" if converged else "chaotic")
     return {"ns_d4_max": d4[0], "ns_d4_mean": d4[1], "ns_d4_min": d4[2],
-            "converged": converged, "ns_regime": regime}
+            "converged": converged, "ns_regime": regime, "motion": motion}
 
 
 def test_same_motion():
@@ -203,30 +208,44 @@ def test_same_motion():
     assert B.same_motion(a, _ns_row((0.0512 + 0.9e-3, 0.0507, 0.0503)))      # within 1 um
     assert not B.same_motion(a, _ns_row((0.0512 + 1.1e-3, 0.0507, 0.0503)))
     # a run stopped at its cap within 1 um of the other's orbit is arriving on it; one
-    # farther away is another motion; two unsettled ones differ by their regime only
+    # farther away is another motion; two irregular ones differ by their regime only
     assert B.same_motion(a, _ns_row((0.0512, 0.0507, 0.0503 + 0.5e-3), converged=False))
     assert not B.same_motion(a, _ns_row((0.0512, 0.0507, 0.0503 + 2e-3), converged=False))
     c1 = _ns_row((0.056, 0.034, -0.054), False, "double")
     assert B.same_motion(c1, _ns_row((0.058, 0.031, -0.056), False, "double"))
     assert not B.same_motion(c1, _ns_row((0.056, 0.045, 0.002), False, "single"))
+    # two transients stopped at their caps (not settled, not classified): the same regime
+    # does not make them one motion
+    t1 = _ns_row((0.0512, 0.0507, 0.0503), False, motion="not settled")
+    t2 = _ns_row((0.056, 0.045, 0.010), False, motion="not settled")
+    assert not B.same_motion(t1, t2) and not B.same_motion(t2, t1)
+    # a failed run is an error in either position, not a motion
+    for bad in (_ns_row((0.05, np.nan, np.nan), False), _ns_row((np.nan,) * 3, False)):
+        for x, y in ((bad, a), (a, bad)):
+            with pytest.raises(ValueError, match="no statistics"):
+                B.same_motion(x, y)
 
 
 @pytest.mark.parametrize("condition", ["no_impact", "single_solution"])
 def test_locate_ns_threshold_bisects_to_the_switch(monkeypatch, condition):
-    """The bisection on a known switch: the cross-check replaced by one whose high start
-    impacts (and differs from the low start's motion) below ratio 1.2345."""
+    """The bisection on known switches: the cross-check replaced by one whose high start
+    impacts below ratio 1.2345 and differs from the low start's motion below 1.1789 (the
+    low start lands on the high one's rattle between them), so the two conditions have
+    different answers."""
     def fake(df, ratios, params=None, land_tol_mm=B.LAND_TOL_MM, **kw):
         (r,) = ratios
-        rattles = r < 1.2345
-        high = _ns_row((0.056, 0.034, -0.054) if rattles else (0.0512, 0.0507, 0.0503),
-                       not rattles, "double" if rattles else "none")
-        low = _ns_row((0.0512, 0.0507, 0.0503))
+        r = r + 1e-15                      # the table's ratio need not equal the input bit for bit
+        rattles, two = r < 1.2345, r < 1.1789
+        rattle, rest = (0.056, 0.034, -0.054), (0.0512, 0.0507, 0.0503)
+        high = _ns_row(rattle if rattles else rest, not rattles, "double" if rattles else "none")
+        low = _ns_row(rest) if two else dict(high)
         return pd.DataFrame([{"ratio": r, "start": "low", **low}, {"ratio": r, "start": "high", **high}])
     monkeypatch.setattr(B, "cross_check", fake)
+    at = {"no_impact": 1.2345, "single_solution": 1.1789}[condition]
     loc = B.locate_ns_threshold(None, (1.1, 1.3), xtol=1e-4, condition=condition)
-    assert loc["bracket"][0] <= 1.2345 <= loc["bracket"][1]
+    assert loc["bracket"][0] <= at <= loc["bracket"][1]
     assert loc["bracket"][1] - loc["bracket"][0] <= 1e-4
-    assert abs(loc["ratio"] - 1.2345) <= 0.5e-4
+    assert abs(loc["ratio"] - at) <= 0.5e-4
     assert loc["evaluations"] == int(np.ceil(np.log2(0.2 / 1e-4)))
     with pytest.raises(ValueError, match="condition: must be one of"):
         B.locate_ns_threshold(None, (1.1, 1.3), condition="one_solution")

@@ -202,7 +202,9 @@ def test_ns_impact_intervals_locate_the_switches_of_each_sweep(monkeypatch):
     for 0.9123 <= w_bar <= 0.95; from one that impacts, down to 0.9011. The up-sweep's
     interval is [0.9123, 0.95], the down-sweep's [0.9011, 0.95], the union the latter; the
     edges are located to xtol between the grid's rows (step 0.01), carrying the state of
-    the un-switched side (else the down edge would be 0.9123)."""
+    the un-switched side (from the switched side's state the down edge would be ~0.9097,
+    the top of its bracket). A sweep that starts or ends impacting has its interval end
+    at the first or last frequency; a motion without a regime is an error."""
     import pandas as pd
     from geardyn.driveline import response as R
 
@@ -231,6 +233,18 @@ def test_ns_impact_intervals_locate_the_switches_of_each_sweep(monkeypatch):
     assert abs(lo - 0.9011) <= xtol / 2 and abs(hi - 0.95) <= xtol / 2
     assert abs(both["length"] - (0.95 - 0.9011)) <= xtol
     assert both["evaluations"] == 4 * 4          # four edges, 0.01 -> <= 1e-3 in 4 halvings
+    # starting inside the impact range (up from 0.92) and ending inside it (up to 0.94)
+    (lo, hi), = R.ns_impact_intervals(P, grid[grid >= 0.915], directions="up", xtol=xtol)["intervals"]
+    assert lo == 0.92 and abs(hi - 0.95) <= xtol / 2
+    (lo, hi), = R.ns_impact_intervals(P, grid[grid <= 0.945], directions="up", xtol=xtol)["intervals"]
+    assert abs(lo - 0.9123) <= xtol / 2 and hi == 0.94
+    monkeypatch.setattr(R, "simulate_sweep", lambda *a, **k: sweep(*a, **k).assign(
+        regime=lambda d: d.regime.where(d.wbar != 0.93, None)))
+    with pytest.raises(ValueError, match=r"w_bar = 0.93 \(up-sweep\) has no impact regime"):
+        R.ns_impact_intervals(P, grid, directions="up")
+    for bad in ({"progress": True}, {"interval": 0.05}, {"tol": "x"}, {"tolerance": 1e-6}):
+        with pytest.raises(ValueError, match=list(bad)[0]):
+            R.ns_impact_intervals(P, grid, **bad)
     with pytest.raises(ValueError, match="directions: 'up', 'down' or both"):
         R.ns_impact_intervals(P, grid, directions=("up", "sideways"))
     with pytest.raises(ValueError, match="xtol"):
