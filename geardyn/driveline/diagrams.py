@@ -39,6 +39,7 @@ import pandas as pd
 from ..engine import hbm
 from ..engine import stability as _stability
 from ..engine.continuation import solve_and_continue
+from ..engine.locate import bisect
 from ..engine.curves import (bases, check_range, count_solutions, is_stable, output_stats,
                              parameter_diagram, polylines, same, solve_layout)
 from ..engine.newton import solve_fixed
@@ -813,20 +814,17 @@ def locate_ns_threshold(df: pd.DataFrame, bracket, xtol: float = 0.01,
     xtol = float(xtol)
     if not (xtol > 0 and np.isfinite(xtol)):
         raise ValueError(f"xtol: must be a positive number, got {xtol!r}")
-    holds_end, clean_end = float(a), float(b)
     rows = []
-    while abs(clean_end - holds_end) > xtol:
-        mid = 0.5 * (holds_end + clean_end)
+
+    def clean(mid):
         cc = cross_check(df, ratios=[mid], params=params, land_tol_mm=land_tol_mm, **ns_options)
         high = cc[cc["start"] == "high"] if (cc["start"] == "high").any() else cc
         row = high.iloc[-1].to_dict()
         (row["coexisting"],) = _coexisting(cc, land_tol_mm).values()
         rows.append(row)
         holds = bool(_impacting(high.iloc[[-1]])[0]) if condition == "no_impact" else row["coexisting"]
-        if holds:
-            holds_end = mid
-        else:
-            clean_end = mid
+        return not holds
+    holds_end, clean_end, _, _ = bisect(clean, float(a), float(b), xtol)
     lo, hi = sorted((holds_end, clean_end))
     return dict(ratio=0.5 * (lo + hi), bracket=(lo, hi), evaluations=len(rows), rows=rows)
 

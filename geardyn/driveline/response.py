@@ -48,6 +48,7 @@ from ..engine import rk
 from ..engine import stability as _stability
 from ..engine.continuation import TraceOptions, solve_and_continue, trace_options
 from ..engine.forces import KIND_GEAR
+from ..engine.locate import bisect
 from ..engine.shooting import ORBIT_RESIDUAL, TANGENT_FACTOR, nearest_orbit, return_residual
 from ..engine.starts import initial_state
 from ..engine.steady import SteadyOptions, SteadyResult, settle, steady_options
@@ -813,16 +814,15 @@ def locate_sweep_switch(params, wbar_before, wbar_after, state, switched, xtol=1
     a, b = _check_wbar(wbar_before), _check_wbar(wbar_after)
     if a == b:
         raise ValueError("wbar_after: must differ from wbar_before")
-    state = np.asarray(state, float)
-    n = 0
-    while abs(b - a) > xtol:
-        mid = 0.5 * (a + b)
-        row = steady_state(params, mid, x0=state, **options)
-        n += 1
+    carried = [np.asarray(state, float)]
+
+    def has_switched(mid):
+        row = steady_state(params, mid, x0=carried[0], **options)
         if switched(row):
-            b = mid
-        else:
-            a, state = mid, np.asarray(row["state"], float)
+            return True
+        carried[0] = np.asarray(row["state"], float)
+        return False
+    a, b, n, _ = bisect(has_switched, a, b, xtol)
     return dict(at=0.5 * (a + b), bracket=(min(a, b), max(a, b)), evaluations=n)
 
 

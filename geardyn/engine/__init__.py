@@ -5,7 +5,8 @@
 ``newton`` (Newton, compiled HBM Newton, the fixed-frequency solve, the tangent),
 ``hill`` (Hill's Floquet exponents), ``floquet`` (the converged time-domain multipliers of an
 HBM solution's linearisation), ``stability`` (the one seam choosing between them),
-``continuation`` (tracer, options, Branch), ``locate`` (events located on a branch:
+``arclength`` (the one pseudo-arclength loop and its shared options), ``continuation`` (HBM
+branches: their problem, options, Branch), ``locate`` (events located on a branch:
 folds, stability changes), ``switching`` (branch switching at period doublings of HBM
 branches), ``starts`` (static equilibrium, linear guesses), ``rk`` (Runge-Kutta),
 ``steady`` (steady-state detection), ``lyapunov`` (the largest Lyapunov exponent of a

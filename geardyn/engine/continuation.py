@@ -7,6 +7,8 @@ z = [X / x_scale, lam / lam_scale] the branch is followed by
     predictor   z_p = z_i + ds t_i,            t_i = unit tangent: [J_z] t = 0, t.t_{i-1} > 0
     corrector   R(z) = 0,  t_i . (z - z_p) = 0     (Newton, geardyn.engine.newton)
 
+The loop, its step control and the rewind are the one of every branch
+(:mod:`geardyn.engine.arclength`); what is said here is what it does on an HBM branch.
 Step control: ds grows by up to 2x when the corrector needs few iterations and is halved
 on failure (no convergence, a turn of the tangent by more than ``max_angle``, or a flip of
 the orientation sign det [J_z; t^T]) down to ``ds_min``. Where even ``ds_min`` fails (and
@@ -32,20 +34,19 @@ The pieces: :class:`TraceOptions` (the tracer's settings, an immutable validated
 :class:`FrequencyProblem` / :class:`ParameterProblem` (R(y) and its Jacobian; the fixed-p
 solve of both is :func:`geardyn.engine.newton.solve_fixed`, the frequency corrector is
 compiled, a parameter corrector is the generic Newton with dR/dp by differences),
-:class:`Tracer` (the predictor-corrector loop and its state: orientation, pending Hill
-problems, the scaled points of the branch), :class:`Branch` (the result).
+:class:`Tracer` (the HBM branch as the problem of :func:`geardyn.engine.arclength.trace`:
+its steps and their state - orientation, pending Hill problems, the scaled points of the
+branch), :class:`Branch` (the result).
 """
 from __future__ import annotations
 
 import dataclasses
-import math
-import numbers
 import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from . import hbm
+from . import arclength, hbm
 from . import stability as _stability
 from .newton import NEWTON_TOL, hbm_problem, newton, newton_hbm, solve_fixed, tangent
 from .starts import linear_guess
@@ -118,81 +119,23 @@ class Branch:
 
 # ------------------------------------------------------------------------------ options
 @dataclasses.dataclass(frozen=True)
-class TraceOptions:
-    """The tracer's settings (module docstring), validated when built.
-
-    ``ds`` first step (default min(0.05, ds_max)), ``ds_min`` / ``ds_max`` its bounds, all
-    in the scaled unknowns z; ``lam_scale`` the scale of lam in z; ``max_points`` per
-    trace; ``tol`` the corrector's Newton tolerance along the branch (tol_r = tol_x; the
-    isolated solves of a trace - its start, its landing on the end of the range, a corner
-    rescue - are fixed-parameter solves at :data:`geardyn.engine.newton.NEWTON_TOL`, like
-    every other); ``max_iter`` its iterations per step (4 x at the start); ``target_iter`` the iteration count the step
-    control aims at; ``max_angle`` (rad) the largest accepted turn of the tangent per
-    step; ``progress`` a callback ``progress(branch)`` after every point; ``hill_workers``
-    threads for the stability problems (Hill's or Floquet's; 0: inline); ``max_rewinds``
-    the levels of the
-    adaptive rewind (module docstring; 0: stop at the first step that fails at ds_min),
-    ``rewind_points`` the accepted points after which a level is relaxed again.
+class TraceOptions(arclength.StepOptions):
+    """The HBM tracer's settings: the shared :class:`~geardyn.engine.arclength.StepOptions`
+    (``ds, ds_min, ds_max, lam_scale, max_points, max_iter, target_iter, max_angle,
+    max_rewinds, rewind_points, progress``) and ``tol`` the corrector's Newton tolerance
+    along the branch (tol_r = tol_x; the isolated solves of a trace - its start, its
+    landing on the end of the range, a corner rescue - are fixed-parameter solves at
+    :data:`geardyn.engine.newton.NEWTON_TOL`, like every other; the start gets 4 x
+    ``max_iter``), ``hill_workers`` threads for the stability problems (Hill's or
+    Floquet's; 0: inline). Validated when built.
     """
-    ds: float | None = None
-    ds_min: float = 1e-6
-    ds_max: float = 0.5
-    lam_scale: float = 0.01
-    max_points: int = 3000
     tol: float = 1e-6
-    max_iter: int = 20
-    target_iter: int = 4
-    max_angle: float = 0.35
-    progress: object = None
     hill_workers: int = 2
-    max_rewinds: int = 3
-    rewind_points: int = 40
-
-    DEFAULT_DS = 0.05
 
     def __post_init__(self):
-        for name in ("ds_min", "ds_max", "lam_scale", "tol", "max_angle"):
-            _positive(name, getattr(self, name))
-        if self.ds is not None:
-            _positive("ds", self.ds)
-        if not self.ds_min <= self.ds_max:
-            raise ValueError(f"ds_min, ds_max: need ds_min <= ds_max, got ds_min="
-                             f"{self.ds_min!r} > ds_max={self.ds_max!r}")
-        if self.ds is not None and not self.ds_min <= self.ds <= self.ds_max:
-            raise ValueError(f"ds: the first step must lie in [ds_min, ds_max] = "
-                             f"[{self.ds_min!r}, {self.ds_max!r}], got {self.ds!r}")
-        if self.max_angle > math.pi:
-            raise ValueError(f"max_angle: a turn in rad within (0, pi], got {self.max_angle!r}")
-        for name, low in (("max_points", 1), ("max_iter", 1), ("target_iter", 1),
-                          ("hill_workers", 0), ("max_rewinds", 0), ("rewind_points", 1)):
-            v = getattr(self, name)
-            if not isinstance(v, numbers.Integral) or isinstance(v, bool) or v < low:
-                raise ValueError(f"{name}: must be an integer >= {low}, got {v!r}")
-        if self.progress is not None and not callable(self.progress):
-            raise ValueError(f"progress: must be a callable progress(branch) or None, got "
-                             f"{self.progress!r}")
-
-    @property
-    def first_step(self) -> float:
-        return min(self.DEFAULT_DS, self.ds_max) if self.ds is None else float(self.ds)
-
-    @classmethod
-    def from_options(cls, options: dict) -> "TraceOptions":
-        """Build from keyword options; an unknown name is refused by name."""
-        known = [f.name for f in dataclasses.fields(cls)]
-        for name in options:
-            if name not in known:
-                raise ValueError(f"{name}: unknown tracer option (known: {', '.join(known)})")
-        return cls(**options)
-
-    def replace(self, **changes) -> "TraceOptions":
-        return dataclasses.replace(self, **changes)
-
-
-def _positive(name, v):
-    if (not isinstance(v, numbers.Real) or isinstance(v, bool) or not math.isfinite(v)
-            or v <= 0):
-        raise ValueError(f"{name}: must be a positive finite number, got {v!r}")
+        super().__post_init__()
+        arclength._positive("tol", self.tol)
+        arclength._integer("hill_workers", self.hill_workers, 0)
 
 
 def trace_options(options: dict, **defaults) -> TraceOptions:
@@ -423,7 +366,9 @@ def _choose_basis(basis, X0, n, symmetry):
 
 # ------------------------------------------------------------------------------- tracer
 class Tracer:
-    """The predictor-corrector loop of the module docstring for one problem and branch.
+    """One HBM branch traced by the one loop (:func:`geardyn.engine.arclength.trace`): its
+    start, its steps (the compiled corrector, the landing on the end of the range, the
+    refusals), the corner rescue, the rewind's bookkeeping and its stops.
 
     State of a trace: the scales s and residual scales s_r (fixed at the start), the
     orientation sign of the branch, the Hill problems pending in worker threads, and the
@@ -446,8 +391,6 @@ class Tracer:
         self.pool = None
         self.pending = {}                      # point index -> future of its exponents
         self.orient_hist = []                  # the orientation sign at every point
-        self.level = 0                         # rewind level (module docstring)
-        self.since_rewind = 0
         self._Z = np.empty((64, self.s.size))  # scaled points [X, p] / s, grown as traced
         self._nz = 0
 
@@ -461,7 +404,10 @@ class Tracer:
         t0 = time.perf_counter()
         try:
             if self._start(X0, p_start, p_end, t_start):
-                self._loop(p_start, p_end)
+                self.p_start, self.p_end = p_start, p_end
+                out = arclength.trace(self, self.opt)
+                self.br.completed, self.br.stop_reason = out.completed, out.stop_reason
+                self.br.rewinds.extend(out.rewinds)
             self._collect_hill()
             flag_points(self.br)
         finally:
@@ -501,21 +447,23 @@ class Tracer:
         return tangent(np.ascontiguousarray(Js, dtype=float),
                        np.ascontiguousarray(t_prev, dtype=float))
 
-    # -- the loop
-    def _limits(self):
-        """(ds_max, max_angle) at the current rewind level (module docstring)."""
-        opt = self.opt
-        return (max(opt.ds_max * 0.25 ** self.level, opt.ds_min),
-                opt.max_angle * 0.6 ** self.level)
+    # -- the steps: the problem of :func:`geardyn.engine.arclength.trace`
+    def __len__(self):
+        return len(self.br)
 
-    def _rewind(self):
-        """Drop the last 4 2^level points and raise the level; False when the levels are
-        used up or there is nothing to drop."""
-        br, opt = self.br, self.opt
-        if self.level >= opt.max_rewinds or len(br) < 2:
-            return False
-        keep = max(1, len(br) - 4 * 2 ** self.level)
-        br.rewinds.append((len(br) - 1, float(br.lam[-1]), self.level + 1))
+    def last_lam(self):
+        return self.br.lam[-1]
+
+    @property
+    def branch(self):
+        return self.br
+
+    def iterations(self, point):
+        return point[2][0].iterations
+
+    def drop(self, keep):
+        """A rewind: forget the points from ``keep`` on and the Hill problems pending there."""
+        br = self.br
         for name in ("lam", "w", "X", "tangent", "iterations", "exponents", "stable"):
             del getattr(br, name)[keep:]
         br.corners[:] = [c for c in br.corners if c < keep]
@@ -526,73 +474,50 @@ class Tracer:
         self.y = np.concatenate([br.X[-1].reshape(-1), [br.lam[-1]]])
         self.tan = br.tangent[-1].copy()
         self.orientation = self.orient_hist[-1]
-        self.level += 1
-        self.since_rewind = 0
-        return True
 
-    def _loop(self, p_start, p_end):
-        br, opt, direction, name = self.br, self.opt, self.direction, self.br.param_name
-        ds = opt.first_step
-        y = self.y
-        while len(br) < opt.max_points:
-            if (y[-1] - p_end) * direction >= 0:
-                br.completed = True
-                br.stop_reason = f"reached {name}={p_end}"
-                return
-            ds_max, max_angle = self._limits()
-            ds = min(ds, ds_max)
-            ynew, last_reason = None, ""
-            while ds >= opt.ds_min:
-                ynew, tnew, out = self._step(y, self.tan, ds, p_end, max_angle)
-                if ynew is not None:
-                    break
-                last_reason = out.reason
-                ds *= 0.5
-            corner = False
-            if ynew is None and len(br) >= 2:
-                ynew, tnew, out = self._corner(y, self.tan)
-                corner = ynew is not None
-            if ynew is None:
-                lam_fail = y[-1]
-                if self._rewind():
-                    y = self.y
-                    ds = 0.5 * self._limits()[0]
-                    continue
-                br.stop_reason = (
-                    f"step size below ds_min={opt.ds_min} at {name}={lam_fail:.5f} (last "
-                    f"corrector: {last_reason}; corner rescue found nothing"
-                    + (f"; after {len(br.rewinds)} rewind(s), ds_max down to "
-                       f"{self._limits()[0]:.3g}" if br.rewinds else "") + ")")
-                return
-            if corner:
-                res, Jf, aux, self.orientation = out   # a corner starts the orientation afresh
-            else:
-                res, Jf, aux = out
-            y = self.y = ynew
-            self.tan = tnew
-            self._record(y, self.tan, res.iterations, aux, Jf)
-            if corner:
-                br.corners.append(len(br) - 1)
-            self.since_rewind += 1
-            if self.level and self.since_rewind >= opt.rewind_points:
-                self.level -= 1
-                self.since_rewind = 0
-            if self._returns_onto_itself():
-                br.stop_reason = f"the branch closes onto itself (a loop) at {name}={y[-1]:.5f}"
-                return
-            if (y[-1] - p_start) * direction < -1e-12 and self.tan[-1] * direction < 0:
-                br.stop_reason = f"branch turned back out of the range at {name}={y[-1]:.5f}"
-                return
-            factor = np.clip(np.sqrt(opt.target_iter / max(res.iterations, 1)), 0.5, 2.0)
-            ds = float(np.clip(ds * factor, opt.ds_min, self._limits()[0]))
-            if opt.progress is not None:
-                opt.progress(br)
-        br.stop_reason = f"max_points={opt.max_points} reached at {name}={y[-1]:.5f}"
+    def rescue(self):
+        if len(self.br) < 2:
+            return None
+        ynew, tnew, out = self._corner(self.y, self.tan)
+        return None if ynew is None else (ynew, tnew, out)
 
-    def _step(self, y, zt, ds, p_end, max_angle):
-        """One predictor-corrector step along zt; (y_new, t_new, (result, Jf, aux)), or
-        (None, None, result) when it fails or is refused (a turn beyond ``max_angle``)."""
+    def accept(self, point, ds, last, rescued):
+        ynew, tnew, out = point
+        if rescued:
+            res, Jf, aux, self.orientation = out   # a corner starts the orientation afresh
+        else:
+            res, Jf, aux = out
+        self.y, self.tan = ynew, tnew
+        self._record(ynew, tnew, res.iterations, aux, Jf)
+        if rescued:
+            self.br.corners.append(len(self.br) - 1)
+
+    def stop(self, ds):
+        y, name, direction = self.y, self.br.param_name, self.direction
+        if self._returns_onto_itself():
+            return False, f"the branch closes onto itself (a loop) at {name}={y[-1]:.5f}"
+        if (y[-1] - self.p_start) * direction < -1e-12 and self.tan[-1] * direction < 0:
+            return False, f"branch turned back out of the range at {name}={y[-1]:.5f}"
+        if (y[-1] - self.p_end) * direction >= 0:
+            return True, f"reached {name}={self.p_end}"
+        return None
+
+    def stop_message(self, kind, last="", rewinds=(), ds_max=None):
+        name, lam = self.br.param_name, self.y[-1]
+        if kind == "max_points":
+            return f"max_points={self.opt.max_points} reached at {name}={lam:.5f}"
+        return (f"step size below ds_min={self.opt.ds_min} at {name}={lam:.5f} (last "
+                f"corrector: {last}; corner rescue found nothing"
+                + (f"; after {len(rewinds)} rewind(s), ds_max down to {ds_max:.3g}"
+                   if rewinds else "") + ")")
+
+    def step(self, ds, max_angle):
+        """One predictor-corrector step along the last tangent; ((y_new, t_new, (result,
+        Jf, aux)), "") or (None, why): the corrector failed, or the step is refused (a
+        turn beyond ``max_angle`` or an orientation flip, accepted at the smallest step
+        only; a sharp turn there only off the traced path)."""
         prob, opt, m, s, direction = self.prob, self.opt, self.m, self.s, self.direction
+        y, zt, p_end = self.y, self.tan, self.p_end
         lam = y[-1]
         yp = y + ds * zt * s
         if (yp[-1] - p_end) * direction > 0 and zt[-1] * direction > 0:
@@ -604,24 +529,20 @@ class Tracer:
             res = prob.solve_arc(yp, zt, s, self.s_r_aug, opt.tol, opt.max_iter)
             ynew = res.y if res.converged else None
         if ynew is None:
-            return None, None, res
+            return None, res.reason
         Jf, aux = res.J, res.extra          # Newton's last evaluation is at ynew
         tnew, o = self._tangent(Jf, zt)
         if not np.all(np.isfinite(tnew)):
-            return None, None, res          # [J; t] singular: no tangent, retry shorter
-        if tnew @ ((ynew - y) / s) < 0:
-            # a hairpin: keep moving away from the last point, not back along the branch
-            tnew, o = -tnew, -o
-        if np.arccos(np.clip(tnew @ zt, -1, 1)) > max_angle and (
+            return None, res.reason         # [J; t] singular: no tangent, retry shorter
+        tnew, o = arclength.oriented_away(tnew, o, (ynew - y) / s)
+        if arclength.turn(tnew, zt) > max_angle and (
                 ds > 2 * opt.ds_min or self._on_traced(ynew / s, y / s)):
             # a sharp turn is accepted only at the smallest step and off the traced path
-            return None, None, res
-        if o != self.orientation and ds > 2 * opt.ds_min:
-            # the orientation flipped: the step jumped across a tight fold onto its other
-            # leg (or crossed a branch point); retry shorter, accepted only at the smallest
-            return None, None, res
+            return None, res.reason
+        if arclength.orientation_flipped(o, self.orientation, ds, opt.ds_min):
+            return None, res.reason
         self.orientation = o
-        return ynew, tnew, (res, Jf, aux)
+        return (ynew, tnew, (res, Jf, aux)), ""
 
     def _corner(self, y, tan):
         """Rescue at a corner of the branch; (y, tangent, (result, Jf, aux, orientation))

@@ -185,9 +185,13 @@ class HarmonicBasis:
         F[0] = sys.F0
         for r, fc, fs in zip(sys.orders, sys.Fc, sys.Fs):
             k = r * self.eta
-            if abs(k - round(k)) > 1e-12 or round(k) > self.kmax:
+            if abs(k - round(k)) > 1e-12:
+                raise ValueError(f"eta: excitation order {r} is not a multiple of 1/eta = "
+                                 f"1/{self.eta} (harmonic {k:g} of w/eta); an order p/q "
+                                 f"needs eta a multiple of q")
+            if round(k) > self.kmax:
                 raise ValueError(f"nmax: excitation order {r} (harmonic {k:g} of w/eta) is "
-                                 f"beyond nmax={self.nmax} or not a multiple of 1/eta={self.eta}")
+                                 f"beyond nmax={self.nmax}")
             k = int(round(k))
             F[2 * k - 1] += fc
             F[2 * k] += fs

@@ -136,17 +136,11 @@ class Locator:
         a = bool(predicate(lo))
         if a == bool(predicate(hi)):
             return self.point(i, 0.5), False
-        u0, u1 = 0.0, 1.0
-        while u1 - u0 > utol:
-            um = 0.5 * (u0 + u1)
-            pt = self.point(i, um)
-            if not pt.converged:
-                return self.point(i, 0.5 * (u0 + u1)), False
-            if bool(predicate(pt)) == a:
-                u0 = um
-            else:
-                u1 = um
-        return self.point(i, 0.5 * (u0 + u1)), True
+        def switched(u):
+            pt = self.point(i, u)
+            return bool(predicate(pt)) != a if pt.converged else None
+        u0, u1, _, answered = bisect(switched, 0.0, 1.0, utol)
+        return self.point(i, 0.5 * (u0 + u1)), answered
 
     def extremum(self, i, g, sign=1.0, xatol=1e-9, segments=None):
         """The point of largest sign * g(point) over the segments i-1 -> i and i -> i+1
@@ -170,6 +164,31 @@ class Locator:
 
 class _Failed(Exception):
     pass
+
+
+def bisect(switched, before, after, xtol):
+    """Where a yes/no property switches between ``before`` (where it has not) and
+    ``after`` (where it has): the bracket is halved, ``switched(middle)`` moving the end of
+    its answer there, until |after - before| <= ``xtol``. ``switched`` returns True,
+    False, or None when it has no answer (a failed corrector or run), which ends the
+    bisection. Returns (before, after, evaluations, answered): the final bracket, its
+    ends in the roles given, and False when it ended on a None. The one bisection of
+    geardyn: boundaries on a branch (:meth:`Locator.boundary`), the switches of an NS
+    sweep and the thresholds of the true motion (:mod:`geardyn.driveline.response`,
+    :mod:`geardyn.driveline.diagrams`).
+    """
+    n = 0
+    while abs(after - before) > xtol:
+        mid = 0.5 * (before + after)
+        answer = switched(mid)
+        n += 1
+        if answer is None:
+            return before, after, n, False
+        if answer:
+            after = mid
+        else:
+            before = mid
+    return before, after, n, True
 
 
 def stability_margin(locator: Locator, pt: Point, stability=None) -> float:

@@ -27,7 +27,8 @@ grazing contact); anything else is a failed corrector, never a point.
 Every accepted point gets an accurate evaluation: the Floquet multipliers (eigenvalues of
 Phi = dP_p/dy), the unit tangent (null vector of [Phi - I, G], oriented along the previous
 one), the orientation sign det [J; t^T] and the condition numbers of Phi - I and of the
-bordered matrix. Step control as :mod:`geardyn.continuation`: ds x clip(sqrt(target_iter /
+bordered matrix. The loop is the one of every branch (:mod:`geardyn.engine.arclength`,
+with the adaptive rewind off by default, ``max_rewinds=0``): ds x clip(sqrt(target_iter /
 iterations), 1/2, 2); halved on a failed corrector, a turn of the tangent by more than
 ``max_angle`` (unless a corner: the secant within ``max_angle`` of both tangents, as at a
 grazing contact), a flip of the orientation sign (a step across a tight fold; accepted at
@@ -100,7 +101,7 @@ import time
 
 import numpy as np
 
-from geardyn.engine import rk
+from geardyn.engine import arclength, rk
 from geardyn.engine.system import System
 
 JACOBIAN_MODES = ("none", "newton", "accurate")
@@ -414,16 +415,14 @@ class ShootingMap(PoincareMap):
 
 # =============================================================================== options
 @dataclasses.dataclass(frozen=True)
-class OrbitOptions:
-    """Settings of :func:`continue_orbits` (see the module docstring)."""
+class OrbitOptions(arclength.StepOptions):
+    """Settings of :func:`continue_orbits` (see the module docstring): the shared
+    :class:`~geardyn.engine.arclength.StepOptions` with the defaults of shooting (the
+    adaptive rewind off: ``max_rewinds=0``), and the fields below."""
     ds: float = 0.05              # first arclength step (scaled units)
-    ds_min: float = 1e-6
-    ds_max: float = 0.5
-    lam_scale: float = 0.01       # scale of lam in the arclength norm
     max_points: int = 2000        # per branch (located points included)
     max_iter: int = 12            # corrector iterations
-    target_iter: int = 4          # ds grows when fewer are needed, shrinks when more
-    max_angle: float = 0.35       # rad; a sharper turn of the tangent is retried shorter
+    max_rewinds: int = 0          # the adaptive rewind (arclength): off for shooting
     max_newton_step: float = 0.5  # scaled 2-norm limit of one Newton step
     max_correction: float = 0.5   # |z_new - z_predicted| <= max_correction * ds, else shorter
     max_multiplier_change: float = 0.25  # per step (see _multiplier_change), ...
@@ -448,30 +447,18 @@ class OrbitOptions:
     rejoin_tol: float = 1e-3      # a period-2p branch whose P_p-return distance falls
     #                               below this (decreasing) has rejoined a period-p orbit
     max_branches: int = 64
-    progress: object = None       # callback(branch) after each point
 
     def __post_init__(self):
-        pos = ("ds", "ds_min", "ds_max", "lam_scale", "max_angle", "max_newton_step",
-           "max_correction",
-           "max_multiplier_change", "multiplier_change_min_ds",
-               "step_tol", "locate_tol", "cascade_spacing", "switch_step", "rejoin_tol",
-           "noise_floor", "crossing_tol",
-               "ns_min_angle")
-        for name in pos:
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float, np.floating)) and not isinstance(v, bool)
-                    and np.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: must be a positive number, got {v!r}")
-        if self.res_tol is not None and not (np.isfinite(self.res_tol) and self.res_tol > 0):
-            raise ValueError(f"res_tol: must be a positive number or None, got {self.res_tol!r}")
-        for name in ("max_points", "max_iter", "target_iter", "locate_max_iter", "max_period",
-                     "max_branches"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"{name}: must be a positive integer, got {v!r}")
-        if not self.ds_min <= self.ds <= self.ds_max:
-            raise ValueError(f"ds: must lie in [ds_min, ds_max] = [{self.ds_min}, "
-                             f"{self.ds_max}], got {self.ds!r}")
+        super().__post_init__()
+        for name in ("max_newton_step", "max_correction", "max_multiplier_change",
+                     "multiplier_change_min_ds", "step_tol", "locate_tol", "cascade_spacing",
+                     "switch_step", "rejoin_tol", "noise_floor", "crossing_tol",
+                     "ns_min_angle"):
+            arclength._positive(name, getattr(self, name))
+        if self.res_tol is not None:
+            arclength._positive("res_tol", self.res_tol)
+        for name in ("locate_max_iter", "max_period", "max_branches"):
+            arclength._integer(name, getattr(self, name), 1)
         loc = (self.locate,) if isinstance(self.locate, str) else tuple(self.locate)
         for k in loc:
             if k not in EVENT_KINDS:
@@ -482,8 +469,6 @@ class OrbitOptions:
             raise ValueError(f"children: must be 'range' or 'first_pd', got {self.children!r}")
         if not isinstance(self.switch, (bool, np.bool_)):
             raise ValueError(f"switch: must be True or False, got {self.switch!r}")
-        if self.progress is not None and not callable(self.progress):
-            raise ValueError("progress: must be callable or None")
 
 
 OPTION_NAMES = tuple(f.name for f in dataclasses.fields(OrbitOptions))
@@ -491,10 +476,7 @@ OPTION_NAMES = tuple(f.name for f in dataclasses.fields(OrbitOptions))
 
 def orbit_options(**options) -> OrbitOptions:
     """Validated :class:`OrbitOptions`; an unknown name raises ValueError naming it."""
-    bad = sorted(set(options) - set(OPTION_NAMES))
-    if bad:
-        raise ValueError(f"{bad[0]}: unknown option (known: {sorted(OPTION_NAMES)})")
-    return OrbitOptions(**options)
+    return OrbitOptions.from_options(options, what="option")
 
 
 # ============================================================================ results
@@ -547,6 +529,7 @@ class OrbitBranch:
     seconds: float = 0.0
     lam_name: str = "lam"
     rejoin: dict | None = None       # where a period-2p branch rejoined period-p orbits
+    rewinds: list = dataclasses.field(default_factory=list)  # (point, lam, level) of each
 
     def __len__(self):
         return len(self.points)
@@ -854,7 +837,7 @@ class _Tracer:
                           int(iterations), res, dict(mv.extra), condn, condb, sub), ""
 
     # -------------------------------------------------------------------- one step
-    def step(self, pt, ds):
+    def step(self, pt, ds, max_angle):
         """Predictor-corrector step of length ds from pt: (OrbitPoint, at_bound) or
         (None, reason)."""
         n, o = self.n, self.o
@@ -882,21 +865,18 @@ class _Tracer:
         q, why = self.point(znew, t, its)
         if q is None:
             return None, why
-        if q.tangent @ (znew - z) < 0:
-            # a hairpin: keep moving away from the last point
-            q.tangent, q.orientation = -q.tangent, -q.orientation
-            q.tests["fold"] = float(q.tangent[-1])
-        ang = float(np.arccos(np.clip(q.tangent @ t, -1.0, 1.0)))
-        if ang > o.max_angle and ds > 2 * o.ds_min:
+        q.tangent, q.orientation = arclength.oriented_away(q.tangent, q.orientation, znew - z)
+        q.tests["fold"] = float(q.tangent[-1])
+        ang = arclength.turn(q.tangent, t)
+        if ang > max_angle and ds > 2 * o.ds_min:
             # a corner (the tangent turns within a short arc, e.g. at a grazing contact) is
             # passed when the secant lies between the two tangents, each within max_angle
             sec = (znew - z) / max(np.linalg.norm(znew - z), 1e-300)
-            a1 = float(np.arccos(np.clip(sec @ t, -1.0, 1.0)))
-            a2 = float(np.arccos(np.clip(sec @ q.tangent, -1.0, 1.0)))
-            if max(a1, a2) > o.max_angle:
+            a1, a2 = arclength.turn(sec, t), arclength.turn(sec, q.tangent)
+            if max(a1, a2) > max_angle:
                 return None, (f"tangent turned by {ang:.2f} rad (secant {a1:.2f} / "
                               f"{a2:.2f} rad)")
-        if q.orientation != pt.orientation and ds > 2 * o.ds_min:
+        if arclength.orientation_flipped(q.orientation, pt.orientation, ds, o.ds_min):
             return None, "orientation flipped (a fold jumped or a branch point)"
         dmu = _multiplier_change(pt.multipliers, q.multipliers)
         if dmu > o.max_multiplier_change and ds > o.multiplier_change_min_ds:
@@ -1024,37 +1004,54 @@ class _Tracer:
 
 
 # ============================================================================ tracing
-def _trace(tr: _Tracer, branch: OrbitBranch, first: OrbitPoint, end_bounds, opt,
-           first_pd_stop=False, watch_rejoin=False):
-    """Continue from ``first`` (already on the branch, tangent oriented) until the branch
-    leaves [lo, hi] (at one of ``end_bounds``: completed), closes onto itself, runs out of
-    points or the step falls below ds_min."""
-    t0 = time.perf_counter()
-    o = opt
-    branch.points.append(first)
-    pt = first
-    ds = o.ds
-    while True:
-        if len(branch) >= o.max_points:
-            branch.stop_reason = (f"max_points={o.max_points} reached at "
-                                  f"{tr.lam_name}={pt.lam:.6f}")
-            break
-        res, last = None, ""
-        while ds >= o.ds_min:
-            res, why = tr.step(pt, ds)
-            if res is not None:
-                break
-            last = why
-            ds *= 0.5
-        if res is None:
-            branch.stop_reason = (f"step size below ds_min={o.ds_min} at "
-                                  f"{tr.lam_name}={pt.lam:.7f} (last corrector: {last})")
-            break
-        q, bound = res
+class _Branch:
+    """One orbit branch as the problem of :func:`geardyn.engine.arclength.trace`: the
+    steps of a :class:`_Tracer`, the bifurcations located on every accepted segment
+    (inserted before its end point), and the stops of shooting - the range boundary
+    reached (``end_bounds``: completed; the other one: turned back), the first period
+    doubling (``first_pd_stop``), a rejoined period-p orbit (``watch_rejoin``), the
+    branch closing onto itself."""
+
+    def __init__(self, tr, branch, end_bounds, first_pd_stop, watch_rejoin):
+        self.tr, self.branch, self.end_bounds = tr, branch, end_bounds
+        self.first_pd_stop, self.watch_rejoin = first_pd_stop, watch_rejoin
+        self.bound, self.found = None, []
+        # len(branch.events) after each point, for a rewind (a switched branch's PD point
+        # is appended before the trace)
+        self.n_events = [len(branch.events)] * len(branch.points)
+
+    def __len__(self):
+        return len(self.branch)
+
+    def last_lam(self):
+        return self.branch.points[-1].lam
+
+    def iterations(self, point):
+        return point[0].iterations
+
+    def step(self, ds, max_angle):
+        return self.tr.step(self.branch.points[-1], ds, max_angle)
+
+    def rescue(self):
+        return None
+
+    def append(self, q):
+        self.branch.points.append(q)
+        self.n_events.append(len(self.branch.events))
+
+    def drop(self, keep):
+        del self.branch.points[keep:]
+        del self.branch.events[self.n_events[keep - 1]:]
+        del self.n_events[keep:]
+
+    def accept(self, point, ds, last, rescued):
+        tr, branch = self.tr, self.branch
+        q, self.bound = point
+        pt = branch.points[-1]
         q.ds, q.rejected = ds, last
         # ---- bifurcations on the segment pt -> q
         found = []
-        for kind in o.locate:
+        for kind in tr.o.locate:
             fa, fb = pt.tests[kind], q.tests[kind]
             if fa == 0.0 or fb == 0.0 or np.sign(fa) == np.sign(fb):
                 continue
@@ -1086,40 +1083,51 @@ def _trace(tr: _Tracer, branch: OrbitBranch, first: OrbitPoint, end_bounds, opt,
             lp.flag, lp.located, lp.event = kind, True, ev
             found.append((info["sigma"], lp, ev))
         for _, lp, ev in sorted(found, key=lambda f: f[0]):
-            branch.points.append(lp)
             branch.events.append(ev)
-        branch.points.append(q)
-        pt = q
-        if o.progress is not None:
-            o.progress(branch)
-        if bound is not None:
-            if bound in end_bounds:
-                branch.completed = True
-                branch.stop_reason = f"reached {tr.lam_name}={bound}"
-            else:
-                branch.stop_reason = (f"branch turned back out of the range at "
-                                      f"{tr.lam_name}={bound}")
-            break
-        if first_pd_stop and any(ev["type"] == "pd" for _, _, ev in found):
-            branch.completed = True
-            branch.stop_reason = "stopped at its first period doubling (children='first_pd')"
-            break
-        if watch_rejoin and len(branch) >= 3:
+            self.append(lp)
+        self.append(q)
+        self.found = found
+
+    def stop(self, ds):
+        tr, branch, q = self.tr, self.branch, self.branch.points[-1]
+        if self.bound is not None:
+            if self.bound in self.end_bounds:
+                return True, f"reached {tr.lam_name}={self.bound}"
+            return False, f"branch turned back out of the range at {tr.lam_name}={self.bound}"
+        if self.first_pd_stop and any(ev["type"] == "pd" for _, _, ev in self.found):
+            return True, "stopped at its first period doubling (children='first_pd')"
+        if self.watch_rejoin and len(branch) >= 3:
             d0, d1 = branch.points[-2].sub_distance, q.sub_distance
-            if np.isfinite(d1) and d1 < o.rejoin_tol and d1 < d0:
-                branch.completed = True
-                branch.stop_reason = (f"rejoins the period-{tr.p // 2} orbits at "
-                                      f"{tr.lam_name}={q.lam:.7f} (P_{tr.p // 2} return "
-                                      f"distance {d1:.1e})")
+            if np.isfinite(d1) and d1 < tr.o.rejoin_tol and d1 < d0:
                 branch.rejoin = dict(lam=float(q.lam), z=q.z.copy())
-                break
+                return True, (f"rejoins the period-{tr.p // 2} orbits at "
+                              f"{tr.lam_name}={q.lam:.7f} (P_{tr.p // 2} return "
+                              f"distance {d1:.1e})")
         if len(branch) > 12 and np.linalg.norm(q.z - branch.points[0].z) < 0.5 * ds and \
                 q.tangent @ branch.points[0].tangent > 0.9:
-            branch.stop_reason = f"the branch closes onto itself at {tr.lam_name}={q.lam:.6f}"
-            branch.completed = True
-            break
-        factor = np.clip(np.sqrt(o.target_iter / max(q.iterations, 1)), 0.5, 2.0)
-        ds = float(np.clip(ds * factor, o.ds_min, o.ds_max))
+            return True, f"the branch closes onto itself at {tr.lam_name}={q.lam:.6f}"
+        return None
+
+    def stop_message(self, kind, last="", rewinds=(), ds_max=None):
+        o, name, lam = self.tr.o, self.tr.lam_name, self.branch.points[-1].lam
+        if kind == "max_points":
+            return f"max_points={o.max_points} reached at {name}={lam:.6f}"
+        return (f"step size below ds_min={o.ds_min} at {name}={lam:.7f} (last corrector: "
+                f"{last}" + (f"; after {len(rewinds)} rewind(s), ds_max down to "
+                             f"{ds_max:.3g}" if rewinds else "") + ")")
+
+
+def _trace(tr: _Tracer, branch: OrbitBranch, first: OrbitPoint, end_bounds, opt,
+           first_pd_stop=False, watch_rejoin=False):
+    """Continue from ``first`` (already on the branch, tangent oriented) until the branch
+    leaves [lo, hi] (at one of ``end_bounds``: completed), closes onto itself, runs out of
+    points or the step falls below ds_min."""
+    t0 = time.perf_counter()
+    problem = _Branch(tr, branch, end_bounds, first_pd_stop, watch_rejoin)
+    problem.append(first)
+    out = arclength.trace(problem, opt)
+    branch.completed, branch.stop_reason = out.completed, out.stop_reason
+    branch.rewinds = out.rewinds
     branch.seconds += time.perf_counter() - t0
     return branch
 
@@ -1219,7 +1227,8 @@ def continue_orbits(problem: PoincareMap, y0, lam0, lam_end, period=1, lam_range
                            completed=main.completed and back.completed,
                            stop_reason=f"towards {lam_end}: {main.stop_reason}; towards "
                                        f"{other}: {back.stop_reason}",
-                           seconds=main.seconds + back.seconds)
+                           seconds=main.seconds + back.seconds,
+                           rewinds=back.rewinds + main.rewinds)   # indices: within each leg
     branches = [main]
     if opt.switch:
         _cascade(problem, opt, branches, lo, hi, counters, name)

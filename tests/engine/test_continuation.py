@@ -571,9 +571,9 @@ def test_trace_options_are_validated_by_name():
            (dict(max_angle=4.0), r"max_angle: a turn in rad within \(0, pi\], got 4.0"),
            (dict(progress=3), r"progress: must be a callable"),
            (dict(ds_maxx=0.1), r"ds_maxx: unknown tracer option \(known: ds, ds_min, ds_max, "
-                               r"lam_scale, max_points, tol, max_iter, target_iter, "
-                               r"max_angle, progress, hill_workers, max_rewinds, "
-                               r"rewind_points\)"),
+                               r"lam_scale, max_points, max_iter, target_iter, "
+                               r"max_angle, max_rewinds, rewind_points, progress, tol, "
+                               r"hill_workers\)"),
            (dict(max_rewinds=-1), r"max_rewinds: must be an integer >= 0, got -1")]
     for options, message in bad:
         with pytest.raises(ValueError, match=message):

@@ -240,14 +240,17 @@ def test_bad_basis_refused(kw, name):
         hbm.HarmonicBasis(**kw)
 
 
-@pytest.mark.parametrize("order,nmax,eta", [(2.0, 1, 1), (2.0, 1, 2), (6.0, 5, 2),
-                                            (1.5, 4, 1), (1.25, 4, 2)])
-def test_excitation_beyond_nmax_refused(order, nmax, eta):
+@pytest.mark.parametrize("order,nmax,eta,name", [(2.0, 1, 1, "nmax"), (2.0, 1, 2, "nmax"),
+                                                 (6.0, 5, 2, "nmax"), (1.5, 4, 1, "eta"),
+                                                 (1.25, 4, 2, "eta")])
+def test_excitation_the_basis_cannot_hold_refused(order, nmax, eta, name):
+    """An order above nmax is refused naming nmax; one that is not a multiple of 1/eta (a
+    half order with eta = 1) naming eta."""
     sys = duffing(order=order)
     basis = hbm.HarmonicBasis(nmax, eta)
-    with pytest.raises(ValueError, match="nmax"):
+    with pytest.raises(ValueError, match=f"^{name}: excitation order {order}"):
         basis.forcing(sys)
-    with pytest.raises(ValueError, match="nmax"):
+    with pytest.raises(ValueError, match=f"^{name}: excitation order {order}"):
         solve_and_continue(sys, 1.0, 1.2, nmax, eta, X0=np.zeros((basis.H, 1)))
 
 
