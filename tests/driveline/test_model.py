@@ -270,4 +270,3 @@ def test_changed_parameters_rebuild_modes_and_damping(change):
 def test_driveline_rejects_non_parameters():
     with pytest.raises(TypeError, match="params"):
         Driveline({"I_f": 0.138})
-
