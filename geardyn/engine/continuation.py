@@ -403,7 +403,12 @@ class Tracer:
                      else None)
         t0 = time.perf_counter()
         try:
-            if self._start(X0, p_start, p_end, t_start):
+            if not self._start(X0, p_start, p_end, t_start):
+                pass
+            elif (p_start - p_end) * self.direction >= 0:
+                # started at the end of the range already (a doubling at the range's end)
+                self.br.completed, self.br.stop_reason = True, f"reached {self.br.param_name}={p_end}"
+            else:
                 self.p_start, self.p_end = p_start, p_end
                 out = arclength.trace(self, self.opt)
                 self.br.completed, self.br.stop_reason = out.completed, out.stop_reason

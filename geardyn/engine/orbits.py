@@ -838,8 +838,8 @@ class _Tracer:
 
     # -------------------------------------------------------------------- one step
     def step(self, pt, ds, max_angle):
-        """Predictor-corrector step of length ds from pt: (OrbitPoint, at_bound) or
-        (None, reason)."""
+        """Predictor-corrector step of length ds from pt: ((OrbitPoint, bound), "") with
+        bound the range end it landed on (else None), or (None, reason)."""
         n, o = self.n, self.o
         z, t = pt.z, pt.tangent
         zp = z + ds * t
@@ -1019,6 +1019,7 @@ class _Branch:
         # len(branch.events) after each point, for a rewind (a switched branch's PD point
         # is appended before the trace)
         self.n_events = [len(branch.events)] * len(branch.points)
+        self.floor = len(branch.points) + 1    # a rewind keeps those and the first point
 
     def __len__(self):
         return len(self.branch)
@@ -1040,6 +1041,14 @@ class _Branch:
         self.n_events.append(len(self.branch.events))
 
     def drop(self, keep):
+        """A rewind: forget the points from ``keep`` on, never the first point of the trace
+        (nor, on a switched branch, the PD point and the first point off it: the segment
+        between them is not searched), and never a located point without the end of its
+        segment (its event would be located again)."""
+        pts = self.branch.points
+        keep = max(keep, self.floor)
+        while keep > self.floor and pts[keep - 1].located:
+            keep -= 1
         del self.branch.points[keep:]
         del self.branch.events[self.n_events[keep - 1]:]
         del self.n_events[keep:]
@@ -1120,14 +1129,15 @@ class _Branch:
 def _trace(tr: _Tracer, branch: OrbitBranch, first: OrbitPoint, end_bounds, opt,
            first_pd_stop=False, watch_rejoin=False):
     """Continue from ``first`` (already on the branch, tangent oriented) until the branch
-    leaves [lo, hi] (at one of ``end_bounds``: completed), closes onto itself, runs out of
-    points or the step falls below ds_min."""
+    leaves [lo, hi] (at one of ``end_bounds``: completed), reaches its first period
+    doubling (``first_pd_stop``), rejoins period-p orbits (``watch_rejoin``), closes onto
+    itself, runs out of points or the step falls below ds_min (:class:`_Branch`)."""
     t0 = time.perf_counter()
     problem = _Branch(tr, branch, end_bounds, first_pd_stop, watch_rejoin)
     problem.append(first)
     out = arclength.trace(problem, opt)
     branch.completed, branch.stop_reason = out.completed, out.stop_reason
-    branch.rewinds = out.rewinds
+    branch.rewinds.extend(out.rewinds)
     branch.seconds += time.perf_counter() - t0
     return branch
 
@@ -1228,7 +1238,9 @@ def continue_orbits(problem: PoincareMap, y0, lam0, lam_end, period=1, lam_range
                            stop_reason=f"towards {lam_end}: {main.stop_reason}; towards "
                                        f"{other}: {back.stop_reason}",
                            seconds=main.seconds + back.seconds,
-                           rewinds=back.rewinds + main.rewinds)   # indices: within each leg
+                           # the legs' point indices as indices of the joined branch
+                           rewinds=[(len(back) - 1 - i, lam, lev) for i, lam, lev in back.rewinds]
+                           + [(len(back) - 1 + i, lam, lev) for i, lam, lev in main.rewinds])
     branches = [main]
     if opt.switch:
         _cascade(problem, opt, branches, lo, hi, counters, name)

@@ -180,7 +180,7 @@ def test_bad_options_and_ranges():
         orbit_response(P, 0.9, 0.91, y0=[1.0, 2.0])
     with pytest.raises(ValueError, match="^tol: must be a positive number"):
         orbit_response(P, 0.9, 0.91, tol=0.0)
-    with pytest.raises(ValueError, match="^max_period: must be a positive integer"):
+    with pytest.raises(ValueError, match="^max_period: must be an integer >= 1, got 1.5"):
         orbit_response(P, 0.9, 0.91, max_period=1.5)
     with pytest.raises(ValueError, match="^period: must be a positive integer"):
         orbit_response(P, 0.9, 0.91, period=0)

@@ -594,3 +594,15 @@ def test_trace_options_are_validated_by_name():
     # continue_parameter and the bifurcation diagram take the same options
     with pytest.raises(ValueError, match="dsmax: unknown tracer option"):
         continue_parameter(lambda F: duffing(F=F), 0.1, 0.2, 0.5, a.X[0], nmax=1, dsmax=0.1)
+
+
+def test_a_start_at_the_end_of_its_range_is_the_whole_branch():
+    """A branch started on the end of its range (a doubling there, switching.py) is that
+    one point, completed: the loop does not land on the end a second time."""
+    from geardyn.engine.continuation import Branch, FrequencyProblem, TraceOptions, Tracer
+    sys_ = duffing()
+    basis = hbm.HarmonicBasis(1, 1)
+    X0 = linear_guess(sys_, basis, 0.5 * sys_.omega_ref)
+    br = Tracer(FrequencyProblem(sys_, basis), Branch(sys_, basis), TraceOptions(),
+                stability=False).run(X0, 0.5, 0.5)
+    assert len(br) == 1 and br.completed and br.stop_reason == "reached wbar=0.5"

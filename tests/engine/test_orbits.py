@@ -236,3 +236,31 @@ def test_multiple_shooting_matrix_structure():
 def test_feigenbaum_ratios_helper():
     assert ob.feigenbaum_ratios([0.0, 1.0, 1.25]) == [4.0]
     assert ob.feigenbaum_ratios([1.0, 2.0]) == []
+
+
+def test_a_rewind_keeps_the_switched_start_and_no_located_point_without_its_segment():
+    """The rewind's bookkeeping of an orbit branch (``max_rewinds`` > 0): a switched
+    branch keeps its PD point and the first point off it (the segment between them is not
+    searched); a located point is dropped with the end of its segment, and its event with
+    it (else it would be located a second time)."""
+    from types import SimpleNamespace as NS
+
+    def branch():
+        br = ob.OrbitBranch(2, np.ones(2), 0.01)
+        br.points.append(NS(located=False, lam=0.0))         # the PD point, before the trace
+        pr = ob._Branch(None, br, {1.0}, False, True)
+        for k in range(1, 7):
+            q = NS(located=k == 3, lam=0.1 * k)               # point 3: a located PD
+            if q.located:
+                br.events.append({"type": "pd", "lam": q.lam})
+            pr.append(q)
+        return br, pr
+    br, pr = branch()
+    pr.drop(1)
+    assert [q.lam for q in br.points] == [0.0, 0.1] and br.events == []
+    br, pr = branch()
+    pr.drop(4)                       # would keep the located point 3 without point 4
+    assert [q.lam for q in br.points] == [0.0, 0.1, 0.2] and br.events == []
+    br, pr = branch()
+    pr.drop(5)
+    assert len(br.points) == 5 and br.events == [{"type": "pd", "lam": 0.30000000000000004}]
