@@ -2,6 +2,7 @@
 
     python benchmarks/bench_orbits.py              # the full run (about an hour here)
     python benchmarks/bench_orbits.py --quick      # 120 points per branch (~20 min)
+    python benchmarks/bench_orbits.py --tracer --max-points 60 --max-period 4   # A, B, E
 
 Prints, in one run:
 
@@ -121,33 +122,7 @@ def multiple_shooting(M, y, lam, label):
           f"|Phi| (scaled) {np.linalg.norm(Phi / s[:, None] * s[None, :], 2):.3e}")
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--max-points", type=int, default=None,
-                    help="points per branch (default 600; --quick 120)")
-    ap.add_argument("--max-period", type=int, default=None,
-                    help="deepest period followed in E (default 32; --quick 4)")
-    args = ap.parse_args()
-    npts = args.max_points or (120 if args.quick else 600)
-    pmax = args.max_period or (4 if args.quick else 32)
-    p = geardyn.paper_parameters("IV", zeta=0.013)
-    dl = geardyn.Driveline(p)
-    S = dl.system()
-    print(f"Case IV, zeta = 0.013; max_points per branch {npts}; natural frequencies "
-          f"{np.round(dl.natural_frequencies(), 1)} Hz; excitation at w_bar = 0.9: "
-          f"{0.9 * S.omega_ref / 2 / np.pi:.1f} Hz")
-
-    henon_section()
-
-    line("B. driveline, period-1 branch w_bar 0.80 -> 1.00 from the linear start "
-         "(multipliers at every point)")
-    t0 = time.perf_counter()
-    dfB = orbit_response(p, 0.80, 1.00, switch=False, max_points=npts, impacting_starts=False)
-    tB = time.perf_counter() - t0
-    table_summary("shooting", dfB, tB)
-    events_summary(dfB)
-
+def section_c(p, tB, dfB):
     line("C. HBM over the same range, harmonics up to 6 w (nmax=6, eta=1), Hill at every "
          "point")
     geardyn.hbm_response(p, 0.80, 0.81, nmax=6, eta=1)        # compile outside the timing
@@ -161,20 +136,58 @@ def main():
                                                                    flags.wbar)) or "none")
     print(f"  shooting / HBM wall time: {tB / tC:.0f}x for {len(dfB)} / {len(dfC)} points")
 
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--max-points", type=int, default=None,
+                    help="points per branch (default 600; --quick 120)")
+    ap.add_argument("--max-period", type=int, default=None,
+                    help="deepest period followed in E (default 32; --quick 4)")
+    ap.add_argument("--tracer", action="store_true",
+                    help="only the continuation's own sections A, B and E (E's start "
+                         "without D's trace), their wall seconds on the last line: the "
+                         "before/after figure of a change to the tracer")
+    args = ap.parse_args()
+    npts = args.max_points or (120 if args.quick else 600)
+    pmax = args.max_period or (4 if args.quick else 32)
+    p = geardyn.paper_parameters("IV", zeta=0.013)
+    dl = geardyn.Driveline(p)
+    S = dl.system()
+    print(f"Case IV, zeta = 0.013; max_points per branch {npts}; natural frequencies "
+          f"{np.round(dl.natural_frequencies(), 1)} Hz; excitation at w_bar = 0.9: "
+          f"{0.9 * S.omega_ref / 2 / np.pi:.1f} Hz")
+
+    t0 = time.perf_counter()
+    henon_section()
+    tA = time.perf_counter() - t0
+
+    line("B. driveline, period-1 branch w_bar 0.80 -> 1.00 from the linear start "
+         "(multipliers at every point)")
+    t0 = time.perf_counter()
+    dfB = orbit_response(p, 0.80, 1.00, switch=False, max_points=npts, impacting_starts=False)
+    tB = time.perf_counter() - t0
+    table_summary("shooting", dfB, tB)
+    events_summary(dfB)
+
+    if not args.tracer:
+        section_c(p, tB, dfB)
+
     line("D. the branch through the double-sided period-1 orbit at w_bar = 0.9, both ways")
     t0 = time.perf_counter()
     down = simulate_sweep(p, [0.93, 0.915, 0.90], "down", progress=False)
     po = shooting.periodic_orbit(S, 0.9 * S.omega_ref, down.state.iloc[-1], tol=1e-10)
     print(f"start: NS down-sweep state -> periodic_orbit ({time.perf_counter() - t0:.1f} s): "
           f"converged={po.converged}, multiplier {po.multipliers[0]:.4f}")
-    t0 = time.perf_counter()
-    dfD = orbit_response(p, 0.80, 1.00, y0=po.y0, start=0.9, switch=False, max_points=npts)
-    tD = time.perf_counter() - t0
-    table_summary("shooting", dfD, tD)
-    r0 = dfD.iloc[(dfD.wbar - 0.9).abs().argmin()]
-    print(f"  at w_bar = {r0.wbar}: d4 {r0.d4_max:.4f} / {r0.d4_mean:.4f} / {r0.d4_min:.4f} mm, "
-          f"multiplier {r0.multipliers[0]:.4f}")
-    events_summary(dfD)
+    if not args.tracer:
+        t0 = time.perf_counter()
+        dfD = orbit_response(p, 0.80, 1.00, y0=po.y0, start=0.9, switch=False, max_points=npts)
+        tD = time.perf_counter() - t0
+        table_summary("shooting", dfD, tD)
+        r0 = dfD.iloc[(dfD.wbar - 0.9).abs().argmin()]
+        print(f"  at w_bar = {r0.wbar}: d4 {r0.d4_max:.4f} / {r0.d4_mean:.4f} / "
+              f"{r0.d4_min:.4f} mm, multiplier {r0.multipliers[0]:.4f}")
+        events_summary(dfD)
 
     line("E. period-doubling cascade from the double-sided orbit (children to their first "
          f"PD, max_period {pmax})")
@@ -197,6 +210,10 @@ def main():
                   and not b.get("switched")]
     for b in unswitched:
         print(f"  PD at {b['wbar']:.8f} (period {b['period']}) {b.get('switch_note', '')}")
+    if args.tracer:
+        print(f"tracer sections (wall s): A {tA:.2f}, B {tB:.2f}, E {tE:.2f}, sum "
+              f"{tA + tB + tE:.2f}; points B {len(dfB)}, E {len(dfE)}")
+        return
     t0 = time.perf_counter()
     r1 = orbit_response(p, 0.9013, 0.9014, y0=po.y0, switch=False)
     r2 = orbit_response(p, 0.9013, 0.9014, y0=po.y0, switch=False, tol=1e-10,
