@@ -44,18 +44,18 @@ def main():
         print(f"\n=== {name}/{name}_n in [{lo}, {hi}]: median {statistics.median(times):.1f} s "
               f"(runs: {', '.join(f'{t:.1f}' for t in times)}), {len(df)} points, "
               f"{df['branch'].nunique()} piece(s), {df['curve'].nunique()} curve(s), "
-              f"complete {df.attrs['complete']}")
-        for s in df.attrs["starts"]:
+              f"complete {df.completed}")
+        for s in df.starts:
             print("  start", {k: (round(v, 6) if isinstance(v, float) else v)
                               for k, v in s.items() if k != "X"})
-        for r in df.attrs["stop_reasons"]:
+        for r in df.stop_reasons:
             print("  stop:", r)
-        print("  folds:", [round(f["ratio"], 5) for f in df.attrs["folds"]])
+        print("  folds:", [round(f["ratio"], 5) for f in df.folds])
         print("  " + th["description"])
         print(f"  stable only: no impact {th['no_impact']['stable_only']['measured']}, "
               f"single solution {th['single_solution']['stable_only']['measured']}")
         row = dict(parameter=name, median_s=statistics.median(times), points=len(df),
-                   curves=df["curve"].nunique(), complete=df.attrs["complete"],
+                   curves=df["curve"].nunique(), complete=df.completed,
                    no_impact=th["no_impact"]["measured"], no_impact_paper=th["no_impact"]["paper"],
                    single=th["single_solution"]["measured"],
                    single_paper=th["single_solution"]["paper"], side=th["side"])

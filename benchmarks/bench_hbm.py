@@ -148,7 +148,7 @@ def main(argv=None):
         runs = [hbm_run(sys_, 6, 2)[0] for _ in range(a.repeat)]
         t_hbm = statistics.median(runs)
         summary["hbm_vs_ns"] = dict(ns_s=t_ns, hbm_s=t_hbm, hbm_runs_s=runs, ratio=t_ns / t_hbm,
-                                    ns_unconverged=int((~up.converged).sum() + (~dn.converged).sum()))
+                                    ns_unconverged=int((~up["converged"]).sum() + (~dn["converged"]).sum()))
         print(f"NS up+down on 41 frequencies: {t_ns:.2f} s; HBM N_max=6 continuation right "
               f"after it: median {t_hbm:.3f} s of {a.repeat} (runs {', '.join(f'{x:.3f}' for x in runs)}); "
               f"NS/HBM = {t_ns / t_hbm:.0f}x (paper 121x)", flush=True)

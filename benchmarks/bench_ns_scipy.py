@@ -467,7 +467,7 @@ def geardyn_sweeps(params, wbar, **options):
                                        "irregular" if str(r.message).startswith("not settled")
                                        else "max_periods"),
                                state=np.asarray(r.state, dtype=float))
-                          for r in df.itertuples()]
+                          for r in df.to_frame().itertuples()]
     return out, time.perf_counter() - t0, time.process_time() - c0
 
 
@@ -632,7 +632,7 @@ def main(argv=None):
                         converged=bool(r.converged), multiplicity=int(r.multiplicity),
                         periods=int(r.periods), message=str(r.message),
                         state=np.asarray(r.state, dtype=float))
-                   for r in fut[d].result().itertuples()] for d in ("up", "down")}
+                   for r in fut[d].result().to_frame().itertuples()] for d in ("up", "down")}
     periodic = {d: {r["wbar"]: r["converged"] for r in ref[d]} for d in ref}
     nonper = {d: [r["wbar"] for r in ref[d] if not r["converged"]] for d in ref}
     n_per = sum(v for d in periodic for v in periodic[d].values())

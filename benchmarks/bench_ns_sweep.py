@@ -51,8 +51,8 @@ def both(params, tol, threads=False):
 
 def deviation(a, b):
     """Per-row |d4_max| and |d4_min| differences (um) of two sweeps on the same grid."""
-    a = a.sort_values("wbar").reset_index(drop=True)
-    b = b.sort_values("wbar").reset_index(drop=True)
+    a = a.to_frame().sort_values("wbar").reset_index(drop=True)
+    b = b.to_frame().sort_values("wbar").reset_index(drop=True)
     dev = pd.DataFrame({"wbar": a.wbar,
                         "dmax_um": (a.d4_max - b.d4_max).abs() * 1e3,
                         "dmin_um": (a.d4_min - b.d4_min).abs() * 1e3,

@@ -42,7 +42,7 @@ def line(title):
 
 
 def events_summary(df, col="wbar"):
-    bif = df.attrs["bifurcations"]
+    bif = df.bifurcations
     out = {}
     for b in bif:
         out.setdefault((b["type"], b["period"]), []).append((b[col], b.get("smooth", True)))
@@ -60,15 +60,16 @@ def events_summary(df, col="wbar"):
 
 
 def table_summary(name, df, seconds):
-    n_branch = df.branch.nunique() if len(df) else 0
-    print(f"{name}: {seconds:.1f} s wall, {len(df)} points on {n_branch} branch(es), "
-          f"completed={df.attrs['completed']}")
-    for r in df.attrs["stop_reasons"]:
+    t = df.to_frame()
+    n_branch = t.branch.nunique() if len(t) else 0
+    print(f"{name}: {seconds:.1f} s wall, {len(t)} points on {n_branch} branch(es), "
+          f"completed={df.completed}")
+    for r in df.stop_reasons:
         print("  stop:", r)
-    if len(df):
-        print(f"  w_bar covered {df.wbar.min():.5f} .. {df.wbar.max():.5f}; stable points "
-              f"{int(df.stable.sum())}; regimes {df.regime.value_counts().to_dict()}")
-        print(f"  evaluations {df.attrs['evaluations']}")
+    if len(t):
+        print(f"  w_bar covered {t.wbar.min():.5f} .. {t.wbar.max():.5f}; stable points "
+              f"{int(t.stable.sum())}; regimes {t.regime.value_counts().to_dict()}")
+        print(f"  evaluations {df.evaluations}")
 
 
 def henon_section():
@@ -96,8 +97,8 @@ def henon_section():
 def conditioning_rows(name, df):
     if not len(df):
         return
-    c, cb = df.cond_newton.to_numpy(float), df.cond_bordered.to_numpy(float)
-    fold = (df.bifurcation == "fold").to_numpy()
+    c, cb = df["cond_newton"].to_numpy(float), df["cond_bordered"].to_numpy(float)
+    fold = (df["bifurcation"] == "fold").to_numpy()
     print(f"{name}: cond(Phi - I) median {np.median(c):.2e}, 90 % {np.quantile(c, 0.9):.2e}, "
           f"max {c.max():.2e}; bordered median {np.median(cb):.2e}, 90 % "
           f"{np.quantile(cb, 0.9):.2e}, max {cb.max():.2e}")
@@ -129,9 +130,10 @@ def section_c(p, tB, dfB):
     t0 = time.perf_counter()
     dfC = geardyn.hbm_response(p, 0.80, 1.00, nmax=6, eta=1)
     tC = time.perf_counter() - t0
-    print(f"HBM: {tC:.3f} s wall, {len(dfC)} points, completed={dfC.attrs['completed']}, "
-          f"folds at " + ", ".join(f"{v:.5f}" for v in dfC.wbar[dfC.fold]))
-    flags = dfC[dfC.bifurcation != ""]
+    rows = dfC.to_frame()
+    print(f"HBM: {tC:.3f} s wall, {len(dfC)} points, completed={dfC.completed}, "
+          f"folds at " + ", ".join(f"{v:.5f}" for v in rows.wbar[rows.fold]))
+    flags = rows[rows.bifurcation != ""]
     print("  Hill flags:", ", ".join(f"{b} {w:.5f}" for b, w in zip(flags.bifurcation,
                                                                    flags.wbar)) or "none")
     print(f"  shooting / HBM wall time: {tB / tC:.0f}x for {len(dfB)} / {len(dfC)} points")
@@ -176,7 +178,7 @@ def main():
     line("D. the branch through the double-sided period-1 orbit at w_bar = 0.9, both ways")
     t0 = time.perf_counter()
     down = simulate_sweep(p, [0.93, 0.915, 0.90], "down", progress=False)
-    po = shooting.periodic_orbit(S, 0.9 * S.omega_ref, down.state.iloc[-1], tol=1e-10)
+    po = shooting.periodic_orbit(S, 0.9 * S.omega_ref, down["state"].iloc[-1], tol=1e-10)
     print(f"start: NS down-sweep state -> periodic_orbit ({time.perf_counter() - t0:.1f} s): "
           f"converged={po.converged}, multiplier {po.multipliers[0]:.4f}")
     if not args.tracer:
@@ -184,7 +186,8 @@ def main():
         dfD = orbit_response(p, 0.80, 1.00, y0=po.y0, start=0.9, switch=False, max_points=npts)
         tD = time.perf_counter() - t0
         table_summary("shooting", dfD, tD)
-        r0 = dfD.iloc[(dfD.wbar - 0.9).abs().argmin()]
+        rowsD = dfD.to_frame()
+        r0 = rowsD.iloc[(rowsD.wbar - 0.9).abs().argmin()]
         print(f"  at w_bar = {r0.wbar}: d4 {r0.d4_max:.4f} / {r0.d4_mean:.4f} / "
               f"{r0.d4_min:.4f} mm, multiplier {r0.multipliers[0]:.4f}")
         events_summary(dfD)
@@ -196,17 +199,17 @@ def main():
                          max_period=pmax, max_points=npts, max_branches=12)
     tE = time.perf_counter() - t0
     table_summary("cascade", dfE, tE)
-    for br in dfE.attrs["branches"]:
+    for br in dfE.branches:
         print(f"  branch {br['branch']}: period {br['period']}, parent {br['parent']}, "
               f"{br['points']} points, {br['lam_first']:.7f} -> {br['lam_last']:.7f}: "
               f"{br['stop_reason']}")
-    for c in dfE.attrs["cascades"]:
+    for c in dfE.cascades:
         print("  chain: " + "; ".join(f"period {q} -> {2 * q} at {v:.8f}"
                                       for q, v in zip(c["periods"], c["wbar"])))
         print("  spacings:", ", ".join(f"{s:.3e}" for s in c["spacings"]))
         print("  Feigenbaum ratios:", ", ".join(f"{r:.4f}" for r in c["feigenbaum_ratios"])
               or "(fewer than 3 doublings)")
-    unswitched = [b for b in dfE.attrs["bifurcations"] if b["type"] == "pd"
+    unswitched = [b for b in dfE.bifurcations if b["type"] == "pd"
                   and not b.get("switched")]
     for b in unswitched:
         print(f"  PD at {b['wbar']:.8f} (period {b['period']}) {b.get('switch_note', '')}")
@@ -218,8 +221,8 @@ def main():
     r1 = orbit_response(p, 0.9013, 0.9014, y0=po.y0, switch=False)
     r2 = orbit_response(p, 0.9013, 0.9014, y0=po.y0, switch=False, tol=1e-10,
                         tangent_tol=1e-7)
-    v1 = [b["wbar"] for b in r1.attrs["bifurcations"] if b["type"] == "pd"]
-    v2 = [b["wbar"] for b in r2.attrs["bifurcations"] if b["type"] == "pd"]
+    v1 = [b["wbar"] for b in r1.bifurcations if b["type"] == "pd"]
+    v2 = [b["wbar"] for b in r2.bifurcations if b["type"] == "pd"]
     print(f"  repeatability of the PD near 0.9014 ({time.perf_counter() - t0:.1f} s): map tol "
           f"1e-11 / tangent 1e-8: {v1}; map tol 1e-10 / tangent 1e-7: {v2}"
           + (f"; difference {abs(v1[0] - v2[0]):.1e}" if v1 and v2 else ""))
@@ -229,9 +232,10 @@ def main():
     conditioning_rows("D (through the double-sided orbit)", dfD)
     conditioning_rows("E (cascade)", dfE)
     M = ob.ShootingMap(S, rate_frequencies=dl.rate_frequencies())
-    pick = [("no impact", dfB.iloc[(dfB.wbar - 0.85).abs().argmin()]),
+    rowsB = dfB.to_frame()
+    pick = [("no impact", rowsB.iloc[(rowsB.wbar - 0.85).abs().argmin()]),
             ("double-sided", r0)]
-    single = dfB[(dfB.regime == "single")]
+    single = rowsB[(rowsB.regime == "single")]
     if len(single):
         pick.append(("single-sided (middle branch)", single.iloc[len(single) // 2]))
     for label, r in pick:

@@ -42,7 +42,7 @@ def stable_points_at(df, w):
 
 def orbit_check(p, df, k, periods=300, spp=256):
     """NS from k stable impacting HBM solutions of the branch in df (module docstring)."""
-    br = df.attrs["branch"]
+    br = df.branch
     idx = np.flatnonzero(df["stable"].to_numpy(bool)
                          & (df["d4_min"].to_numpy() < 0.5 * p.b * 1e3 - 1e-3))
     out = []
@@ -80,7 +80,7 @@ def main(argv=None):
         df = geardyn.hbm_response(p, 0.80, 1.00, nmax=nmax, eta=2, max_points=a.max_points)
         dmax, dmin, worst = [], [], []
         for sweep in ns:
-            for _, row in sweep.iterrows():
+            for _, row in sweep.to_frame().iterrows():
                 if not row["converged"] or row.get("multiplicity", 1) != 1:
                     continue
                 cands = stable_points_at(df, row["wbar"])
@@ -92,7 +92,7 @@ def main(argv=None):
                 dmin.append(abs(cands[j][1] - row["d4_min"]) * 1e3)
                 worst.append((max(dmax[-1], dmin[-1]), row["wbar"], row["d4_max"], row["d4_min"],
                               len(cands), cands[j]))
-        br = df.attrs["branch"]
+        br = df.branch
         summary[nmax] = dict(points_compared=len(dmax),
                              d4_max_dev_um_max=float(np.max(dmax)) if dmax else None,
                              d4_max_dev_um_median=float(np.median(dmax)) if dmax else None,

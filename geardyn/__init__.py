@@ -74,10 +74,15 @@ from .driveline.response import hbm_response, hbm_sweep, simulate, simulate_swee
 from .driveline.diagrams import bifurcation, thresholds  # noqa: E402
 from .driveline.maps import rattle_map  # noqa: E402
 from .driveline.orbits import orbit_response, orbit_bifurcation  # noqa: E402
+from .engine.result import Result  # noqa: E402
+from .driveline.results import (Response, Sweep, Joined, TimeSweep, Diagram,  # noqa: E402
+                                CrossCheck, ImpactScan, Orbits)
 
 from ._version import __version__  # noqa: E402  (the package metadata)
 __all__ = ["Parameters", "paper_parameters", "load_tables", "Driveline",
            "load_driveline", "driveline_file", "System",
            "make_system", "solve_and_continue", "continue_parameter", "Branch",
            "hbm_response", "hbm_sweep", "simulate", "simulate_sweep", "bifurcation",
-           "thresholds", "rattle_map", "orbit_response", "orbit_bifurcation"]
+           "thresholds", "rattle_map", "orbit_response", "orbit_bifurcation",
+           "Result", "Response", "Sweep", "Joined", "TimeSweep", "Diagram", "CrossCheck",
+           "ImpactScan", "Orbits"]

@@ -1,6 +1,6 @@
 """The package's layout: three layers importing only downward (the package itself, which
-imports every layer, counts as above them all; ``_atomic`` and ``_version`` lie below them),
-no submodule named like an exported function, and the numba cache purge covering every
+imports every layer, counts as above them all; ``_atomic``, ``_version`` and ``_checks``
+lie below them), no submodule named like an exported function, and the numba cache purge covering every
 kernel module."""
 import ast
 import re
@@ -12,7 +12,7 @@ import geardyn
 
 PKG = Path(geardyn.__file__).resolve().parent
 LAYERS = ("engine", "driveline", "pipeline")      # bottom to top
-BELOW = ("_atomic", "_version")                    # below the layers
+BELOW = ("_atomic", "_version", "_checks")         # below the layers
 TOP = "geardyn"                                    # the package: above every layer
 
 

@@ -6,7 +6,7 @@ torsional driveline model and its reduced System: the model seam every entry poi
 ``description`` (the driveline file format, ``load_driveline``; ``data/paper.toml``,
 ``data/gear_pair.toml``), ``measures`` (impact regimes), ``impacts`` (impact counts, energy
 and rattle power of a motion), ``response`` (frequency responses: HBM and NS),
-``located`` (jumps and thresholds located on the continuous branch), ``diagrams``
+``results`` (the typed results of the entry points), ``located`` (jumps and thresholds located on the continuous branch), ``diagrams``
 (bifurcation diagrams, thresholds, time-domain cross-checks), ``orbits`` (true periodic
 orbits by shooting), ``maps`` (rattle maps over two parameters: HBM, NS, auto),
 ``cluster`` (the workers a map runs on).

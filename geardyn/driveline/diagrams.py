@@ -39,7 +39,7 @@ import pandas as pd
 from ..engine import hbm
 from ..engine import stability as _stability
 from ..engine.continuation import solve_and_continue
-from ..engine.locate import bisect
+from ..engine.locate import bisect, root
 from ..engine.curves import (bases, check_range, count_solutions, is_stable, output_stats,
                              parameter_diagram, polylines, same, solve_layout)
 from ..engine.newton import solve_fixed
@@ -47,9 +47,10 @@ from . import impacts as _impacts
 from .measures import REGIME_TOL, classify_regime
 from .model import Driveline, as_model
 from .parameters import Parameters
-from .response import (check_flag, check_integer, check_number, check_params,
-                       check_trace_options, check_warn, format_value, steady_state,
-                       warn_incomplete)
+from .results import CrossCheck, Diagram, ImpactScan
+from .._checks import check_flag, check_integer, check_number
+from .response import (check_params, check_trace_options, check_warn, format_value,
+                       steady_state, warn_incomplete)
 
 # the paper's parameters of Figs. 12-15 and the maps (any named parameter of a model works)
 PARAMETERS = ("T_Du", "zeta", "k_C4", "I_f", "I_ou")
@@ -152,7 +153,7 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
                 wbar: float = 0.9, nmax: int = 6, eta: int = 2, freq_range=(0.8, 1.05),
                 max_legs: int = 8, max_points: int = 3000, end_starts: bool = True,
                 nt: int | None = None, stability="floquet", warn: bool = True,
-                **options) -> pd.DataFrame:
+                **options) -> Diagram:
     """Bifurcation diagram of delta_4 at fixed ``wbar`` against ``parameter``/nominal.
 
     ``params``: the paper's Parameters or any Driveline (:mod:`geardyn.driveline.model`);
@@ -170,22 +171,20 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
     ``"floquet"``, the default, or ``"hill"``, the paper's method); ``options`` go to the
     tracer (``ds, ds_max, ds_min, lam_scale, tol, max_angle, ...``).
 
-    Returns a DataFrame in curve order: ``ratio, d4_max, d4_mean, d4_min`` (mm),
+    Returns a :class:`~geardyn.driveline.results.Diagram`, rows in curve order: ``ratio, d4_max, d4_mean, d4_min`` (mm),
     ``stable`` (the verdict), ``regime``, ``branch`` (one polyline), ``curve`` (connected curve),
     ``fold`` (the tangent turns in ratio here), ``value`` (the parameter), ``leg``,
     ``newton_iterations``, ``bifurcation`` ("pd", "bp", "ns" or ""), and the impact and
     energy measures of every point (:mod:`geardyn.driveline.impacts`: ``impacts_drive``,
     ``impacts_coast``, ``impact_energy``, ``rattle_power``, ..., ``energy_residual``;
-    :func:`diagram_measures`). ``df.attrs``:
-    ``parameter, nominal, wbar, nmax, eta, ratio_range, b``, ``starts`` (ratio, crossing,
-    d4 stats, stability, curve and note of each start), ``curves`` (legs with stop
-    reasons; complete = left the range at both ends; covered = a failed end lies on
-    another curve), ``complete`` (every curve complete or covered), ``stop_reasons``,
-    ``folds`` (Hermite-refined ``ratio``),
+    :func:`diagram_measures`); its facts (the class): ``parameter, nominal, wbar, nmax,
+    eta, ratio_range, b``, ``starts`` (ratio, crossing, d4 stats, stability, curve and
+    note of each start), ``curves`` (legs with stop reasons; complete = left the range at
+    both ends; covered = a failed end lies on another curve), ``completed`` (every curve
+    complete or covered), ``stop_reasons``, ``folds`` (Hermite-refined ``ratio``),
     ``harmonics`` (rows x H x n, (nmax, eta) layout), ``frequency_branches`` (the
-    frequency branches the starts came from, with stop reasons), ``params``, ``seconds``
-    (the fields of each: docs/architecture.md, "DataFrame attrs"). An incomplete diagram
-    (``complete`` False) also warns, naming each curve end that stopped inside the range
+    frequency branches the starts came from, with stop reasons), ``params``,
+    ``seconds``. An incomplete diagram (``completed`` False) also warns, naming each curve end that stopped inside the range
     and why (a UserWarning), unless ``warn=False``.
     """
     model = check_params(params)
@@ -246,13 +245,13 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
         "leg": d["leg"].to_numpy(object),
         "newton_iterations": d["newton_iterations"].to_numpy(int),
         "bifurcation": d["bifurcation"].to_numpy(object)}, columns=list(COLUMNS))
-    a = d.attrs
-    meas = diagram_measures(params, parameter, df["ratio"].to_numpy(float), a["harmonics"],
+    a = d
+    meas = diagram_measures(params, parameter, df["ratio"].to_numpy(float), a.harmonics,
                             wbar, nmax, eta, nt)
     for k in _impacts.COLUMNS:
         df[k] = meas[k]
     start_info = []
-    for (r, s), info in zip(ok, a["starts"]):
+    for (r, s), info in zip(ok, a.starts):
         info = {k: v for k, v in info.items() if k not in ("max", "mean", "min", "p")}
         info.update(ratio=r, crossing=s["crossing"], d4_max=float(s["d4"][0]),
                     d4_mean=float(s["d4"][1]), d4_min=float(s["d4"][2]))
@@ -262,36 +261,45 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
                    for r, s in origin if s["X"] is None]
     folds = [dict(ratio=f["p"], vertex_ratio=f["vertex_p"], row=f["row"], branch=f["branch"],
                   curve=f["curve"], d4_max=f["max"], d4_mean=f["mean"], d4_min=f["min"])
-             for f in a["folds"]]
-    df.attrs.update(
-        parameter=parameter, nominal=nominal, wbar=float(wbar), nmax=int(nmax),
+             for f in a.folds]
+    diagram = Diagram(
+        df, parameter=parameter, nominal=nominal, wbar=float(wbar), nmax=int(nmax),
         eta=int(eta), nt=nt, stability=verdict.name, ratio_range=(lo, hi),
         b=float(model.b), starts=start_info,
-        curves=a["curves"], complete=a["complete"], stop_reasons=a["stop_reasons"],
-        folds=folds, harmonics=a["harmonics"], lam_scale=a["lam_scale"],
+        curves=a.curves, completed=a.completed, stop_reasons=a.stop_reasons,
+        folds=folds, harmonics=a.harmonics, lam_scale=a.lam_scale,
         frequency_branches=freq_branches, params=params, seconds=time.perf_counter() - t0,
         options={k: v for k, v in options.items() if k != "progress"})
-    if warn and not df.attrs["complete"]:
-        warn_incomplete("bifurcation", *_incomplete_curves(df))
-    return df
+    if warn and not diagram.completed:
+        warn_incomplete("bifurcation", *_incomplete_curves(diagram))
+    return diagram
+
+
+def _diagram(d, name="df"):
+    """(the diagram, its rows) of a :func:`bifurcation` result; a TypeError naming the
+    argument for anything else."""
+    if not isinstance(d, Diagram):
+        raise TypeError(f"{name}: expected the result of geardyn.bifurcation(), got "
+                        f"{type(d).__name__}")
+    return d, d.table
 
 
 def _incomplete_curves(df):
     """(where, why) of an incomplete diagram for :func:`warn_incomplete`: each curve end
     that stopped inside the ratio range and the stop reason of its last leg, or why no
     curve was traced."""
-    a = df.attrs
-    lo, hi = a["ratio_range"]
-    where = (f"the {a['parameter']} diagram at w_bar = {format_value(a['wbar'])} is incomplete "
+    a = df
+    lo, hi = a.ratio_range
+    where = (f"the {a.parameter} diagram at w_bar = {format_value(a.wbar)} is incomplete "
              f"over the requested ratio {format_value(lo)} -> {format_value(hi)}")
-    if not a["curves"]:
+    if not a.curves:
         notes = [f"start at ratio {format_value(s['ratio'])}: {s['note']}"
-                 for s in a["starts"] if s.get("note")]
+                 for s in a.starts if s.get("note")]
         notes += [f"frequency branch at ratio {format_value(f['ratio'])}: {f['stop_reason']}"
-                  for f in a["frequency_branches"] if not f["completed"]]
+                  for f in a.frequency_branches if not f["completed"]]
         return where, "no curve was traced (" + ("; ".join(notes) or "no start solution") + ")"
     why = []
-    for i, m in enumerate(a["curves"]):
+    for i, m in enumerate(a.curves):
         if m["complete"] or m.get("covered"):
             continue
         name = f"curve {m['curve'] if m.get('curve') is not None else i}"
@@ -320,7 +328,7 @@ def diagram_measures(params, parameter, ratios, harmonics, wbar, nmax, eta, nt=N
 
 
 # ----------------------------------------------------------------------- read-outs
-def solutions_at(df: pd.DataFrame, ratio: float) -> list:
+def solutions_at(df: Diagram, ratio: float) -> list:
     """The solutions of the diagram at ``ratio``: one per segment crossing it.
 
     Returns dicts with ``branch``, ``row`` (label of the segment's first row), ``t``
@@ -329,7 +337,8 @@ def solutions_at(df: pd.DataFrame, ratio: float) -> list:
     exactly ``ratio`` counts once (for the segment that starts there, or the last point).
     """
     r = float(ratio)
-    b = df.attrs.get("b")
+    d, df = _diagram(df)
+    b = d.b
     out = []
     for bid, g in df.groupby("branch", sort=True):
         x = g["ratio"].to_numpy(float)
@@ -383,16 +392,14 @@ def _locate_impact_end(df, r_lin, limit_mm):
     g(r) = min_t delta_4(t; X(r)) - limit, X(r) the HBM solution at ratio r (Newton at the
     fixed w_bar from the harmonics interpolated between the two rows, in the System of r),
     its minimum refined on the trigonometric polynomial
-    (:func:`geardyn.driveline.located.refined_extreme`), found by Brent's method between
+    (:func:`geardyn.driveline.located.refined_extreme`), found by :func:`geardyn.engine.locate.root` between
     the two rows. Read off the polyline the threshold moved by up to 1e-4 with the
     continuation step. Falls back to ``r_lin`` (how = "interpolated") where the two rows
     do not bracket a root of g or Newton fails (e.g. next to a fold in the ratio)."""
-    import scipy.optimize
-
     from .located import refined_extreme
-    a = df.attrs
+    a, df = df, df.table
     need = ("harmonics", "params", "parameter", "wbar", "nmax", "eta")
-    if any(a.get(k) is None for k in need):
+    if any(getattr(a, k) is None for k in need):
         return r_lin, "interpolated"
     pos = {label: i for i, label in enumerate(df.index)}
     seg = None
@@ -406,31 +413,33 @@ def _locate_impact_end(df, r_lin, limit_mm):
     if seg is None or seg[2] == seg[3]:
         return r_lin, "interpolated"
     j, k, xj, xk = seg
-    H = np.asarray(a["harmonics"], float)
-    system_of = system_of_ratio(a["params"], a["parameter"])
-    bs = bases(a["nmax"], a["eta"], a.get("nt"))
+    H = np.asarray(a.harmonics, float)
+    system_of = system_of_ratio(a.params, a.parameter)
+    bs = bases(a.nmax, a.eta, a.nt)
 
     def g(r):
         t = (r - xj) / (xk - xj)
         sys = system_of(r)
-        _, basis, Xb, res = solve_layout(sys, (1 - t) * H[j] + t * H[k], a["wbar"], bs)
+        try:
+            _, basis, Xb, res = solve_layout(sys, (1 - t) * H[j] + t * H[k], a.wbar, bs)
+        except np.linalg.LinAlgError:
+            return None
         if not res.converged:
-            raise _NotLocated
+            return None
         E = basis.synthesis(2 * np.pi * np.arange(1024) / 1024)
         return refined_extreme(1e3 * (Xb @ sys.output(sys.observed)), E, -1.0) - limit_mm
 
-    try:
-        gj, gk = g(xj), g(xk)
-        if not gj * gk < 0:
-            return r_lin, "interpolated"
-        root = scipy.optimize.brentq(g, min(xj, xk), max(xj, xk), xtol=1e-12, rtol=1e-12)
-    except (_NotLocated, ValueError, np.linalg.LinAlgError):
+    lo, hi = min(xj, xk), max(xj, xk)
+    g_lo, g_hi = g(lo), g(hi)
+    if g_lo is None or g_hi is None or not g_lo * g_hi < 0:
         return r_lin, "interpolated"
-    return float(root), "located"
+    br = root(g, lo, hi, g_lo, g_hi, xtol=ROOT_XTOL)
+    if br.failed:
+        return r_lin, "interpolated"
+    return float(br.best()), "located"
 
 
-class _NotLocated(Exception):
-    pass
+ROOT_XTOL = 2e-12    # the located no-impact threshold's bracket in the ratio
 
 
 def _threshold_from_probes(grid, ok, side):
@@ -445,7 +454,7 @@ def _threshold_from_probes(grid, ok, side):
     return float(grid[j + 1]), "threshold"
 
 
-def thresholds(df: pd.DataFrame, side: str, parameter: str | None = None) -> dict:
+def thresholds(df: Diagram, side: str, parameter: str | None = None) -> dict:
     """Gear-rattle thresholds measured on a :func:`bifurcation` diagram.
 
     Definitions (on ``side`` "above": for ratios greater than the threshold; "below":
@@ -470,24 +479,25 @@ def thresholds(df: pd.DataFrame, side: str, parameter: str | None = None) -> dic
     ``complete`` is False, with ``warnings``, when a curve did not leave the range at both
     ends (a count there may miss solutions).
     """
-    if not isinstance(df, pd.DataFrame) or not {"ratio", "d4_min"} <= set(df.columns):
-        raise TypeError(f"df: expected the table of geardyn.bifurcation(), got "
-                        f"{type(df).__name__}")
-    parameter = parameter or df.attrs.get("parameter")
+    dg, df = _diagram(df)
+    parameter = parameter or dg.parameter
     if not isinstance(parameter, str):
         raise ValueError(f"parameter: must name the diagram's parameter, got {parameter!r}")
     _check_side(side)
     if df.empty:
         raise ValueError("df: the diagram has no points")
-    b = df.attrs.get("b")
-    if b is None:
-        raise ValueError("df: attrs['b'] (backlash) missing; pass a bifurcation() table")
-    lo, hi = df.attrs.get("ratio_range", (df["ratio"].min(), df["ratio"].max()))
+    b = dg.b
+    if not (isinstance(b, (int, float, np.floating)) and np.isfinite(b) and b > 0):
+        raise ValueError(f"df: the diagram's backlash b must be a positive number, got {b!r} "
+                         "(pass a bifurcation() result)")
+    lo, hi = dg.ratio_range
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        lo, hi = df["ratio"].min(), df["ratio"].max()
     grid = np.unique(df["ratio"].to_numpy(float))
     grid = grid[(grid >= lo - 1e-12) & (grid <= hi + 1e-12)]
     probes = 0.5 * (grid[1:] + grid[:-1])
     limit = (0.5 * b - REGIME_TOL) * 1e3
-    folds = df.attrs.get("folds", [])
+    folds = dg.folds
 
     def single(stable_only):
         n = np.array([count_solutions(df, r, stable_only) for r in probes])
@@ -512,7 +522,7 @@ def thresholds(df: pd.DataFrame, side: str, parameter: str | None = None) -> dic
             end = hi if side == "above" else lo
             status = "never" if abs(r - end) < 1e-12 else "threshold"
             if status == "threshold":
-                r, located = _locate_impact_end(df, r, limit)
+                r, located = _locate_impact_end(dg, r, limit)
         return dict(ratio=float(r) if status != "never" else None, status=status,
                     measured=float(r) if status == "threshold" else status, located=located)
 
@@ -523,9 +533,9 @@ def thresholds(df: pd.DataFrame, side: str, parameter: str | None = None) -> dic
         res[key] = d
     res["no_impact_beyond"] = res["no_impact"]["ratio"]
     res["single_solution_beyond"] = res["single_solution"]["ratio"]
-    res["complete"] = bool(df.attrs.get("complete", True))
+    res["complete"] = bool(dg.completed)
     res["warnings"] = []
-    for i, m in enumerate(df.attrs.get("curves", [])):
+    for i, m in enumerate(dg.curves):
         for direction in ("down", "up"):
             legs = [g for g in m["legs"] if g["direction"] == direction]
             if m[f"{direction}_failed"] and not m.get("covered"):
@@ -550,7 +560,7 @@ def describe_thresholds(th: dict, paper: dict | None = None) -> str:
 
 
 # ------------------------------------------------------------------- time-domain check
-def hbm_solutions_at(df: pd.DataFrame, ratio: float, params: Parameters | None = None) -> list:
+def hbm_solutions_at(df: Diagram, ratio: float, params: Parameters | None = None) -> list:
     """The diagram's solutions at ``ratio``, each refined by Newton at exactly ``ratio``.
 
     Dicts with ``X`` (harmonics, (nmax, eta) layout), ``d4`` (max, mean, min, mm),
@@ -558,25 +568,26 @@ def hbm_solutions_at(df: pd.DataFrame, ratio: float, params: Parameters | None =
     duplicates
     (one Newton solution reached from two crossings) removed; sorted by peak-to-peak.
     """
-    params = params if params is not None else df.attrs["params"]
-    parameter = df.attrs["parameter"]
+    dg, df = _diagram(df)
+    params = params if params is not None else dg.params
+    parameter = dg.parameter
     sys = parameters_at(params, parameter, ratio).system()
-    w = df.attrs["wbar"] * sys.omega_ref
-    bases_ = bases(df.attrs["nmax"], df.attrs["eta"], df.attrs.get("nt"))
-    H = df.attrs["harmonics"]
+    w = dg.wbar * sys.omega_ref
+    bases_ = bases(dg.nmax, dg.eta, dg.nt)
+    H = dg.harmonics
     pos = {lab: k for k, lab in enumerate(df.index)}
     out = []
-    for s in solutions_at(df, ratio):
+    for s in solutions_at(dg, ratio):
         i = pos[s["row"]]
         j = i + 1 if s["t"] > 0 else i
         Xf, basis, X, res = solve_layout(sys, (1 - s["t"]) * H[i] + s["t"] * H[j],
-                                         df.attrs["wbar"], bases_)
+                                         dg.wbar, bases_)
         if not res.converged:
             out.append(dict(branch=s["branch"], converged=False, reason=res.reason))
             continue
         if any(o["converged"] and same(sys, o["X"], Xf, 1e-5) for o in out):
             continue
-        st, _ = is_stable(sys, basis, X, w, df.attrs.get("stability", "floquet"))
+        st, _ = is_stable(sys, basis, X, w, dg.stability)
         out.append(dict(branch=s["branch"], converged=True, X=Xf,
                         d4=output_stats(sys, basis, X, sys.observed, 1e3), stable=bool(st),
                         state=hbm.start_state(basis, X, w)))
@@ -584,17 +595,17 @@ def hbm_solutions_at(df: pd.DataFrame, ratio: float, params: Parameters | None =
     return ok + [o for o in out if not o["converged"]]
 
 
-def default_check_ratios(df: pd.DataFrame) -> tuple:
+def default_check_ratios(df: Diagram) -> tuple:
     """Three ratios: 5 % of the range in from each end, and the nominal 1."""
-    lo, hi = df.attrs["ratio_range"]
+    lo, hi = _diagram(df)[0].ratio_range
     return (round(lo + 0.05 * (hi - lo), 6), 1.0, round(hi - 0.05 * (hi - lo), 6))
 
 
 LAND_TOL_MM = 1e-3   # NS within 1 um (1 % of b/2) of an HBM solution has landed on it
 
 
-def cross_check(df: pd.DataFrame, ratios=None, params: Parameters | None = None,
-                land_tol_mm: float = LAND_TOL_MM, **ns_options) -> pd.DataFrame:
+def cross_check(df: Diagram, ratios=None, params: Parameters | None = None,
+                land_tol_mm: float = LAND_TOL_MM, **ns_options) -> CrossCheck:
     """Time integration against the diagram at a few ratios (Section 5 cross-check).
 
     At each ratio r the diagram's solutions are refined by Newton at r
@@ -620,21 +631,22 @@ def cross_check(df: pd.DataFrame, ratios=None, params: Parameters | None = None,
     lyapunov_stderr (its largest Lyapunov exponent, 1/s; :mod:`geardyn.engine.lyapunov`),
     periods, message, seconds.
     """
-    params = params if params is not None else df.attrs["params"]
-    parameter = df.attrs["parameter"]
-    ratios = default_check_ratios(df) if ratios is None else tuple(float(r) for r in ratios)
-    lo, hi = df.attrs["ratio_range"]
+    dg, df = _diagram(df)
+    params = params if params is not None else dg.params
+    parameter = dg.parameter
+    ratios = default_check_ratios(dg) if ratios is None else tuple(float(r) for r in ratios)
+    lo, hi = dg.ratio_range
     for r in ratios:
         if not lo <= r <= hi:
             raise ValueError(f"ratios: {r} lies outside the diagram's range [{lo}, {hi}]")
-    nominal = sorted((s for s in df.attrs["starts"] if s.get("stable")),
+    nominal = sorted((s for s in dg.starts if s.get("stable")),
                      key=lambda s: s["d4_max"] - s["d4_min"])
-    full = bases(df.attrs["nmax"], df.attrs["eta"], df.attrs.get("nt"))[1]
+    full = bases(dg.nmax, dg.eta, dg.nt)[1]
     rows = []
     for r in ratios:
         p_r = parameters_at(params, parameter, r)
-        w = df.attrs["wbar"] * p_r.omega_n
-        sols = hbm_solutions_at(df, r, params)
+        w = dg.wbar * p_r.omega_n
+        sols = hbm_solutions_at(dg, r, params)
         stable = [s for s in sols if s.get("converged") and s["stable"]]
         labels = {id(s): lab for s, lab in zip(stable, _labels(len(stable)))}
         if len(stable) >= 2:
@@ -648,7 +660,7 @@ def cross_check(df: pd.DataFrame, ratios=None, params: Parameters | None = None,
                 starts = starts[:1]
         for name, r_from, y0, expected in starts:
             t0 = time.perf_counter()
-            res = steady_state(p_r, df.attrs["wbar"], x0=y0, **ns_options)
+            res = steady_state(p_r, dg.wbar, x0=y0, **ns_options)
             ns = np.array([res["d4_max"], res["d4_mean"], res["d4_min"]])
             dev = [float(np.max(np.abs(ns - np.asarray(s["d4"])))) for s in stable]
             order = np.argsort(dev) if dev else []
@@ -671,10 +683,8 @@ def cross_check(df: pd.DataFrame, ratios=None, params: Parameters | None = None,
                 lyapunov=res["lyapunov"], lyapunov_stderr=res["lyapunov_stderr"],
                 periods=int(res["periods"]), message=res["message"],
                 seconds=time.perf_counter() - t0))
-    out = pd.DataFrame(rows)
-    out.attrs.update(parameter=parameter, wbar=df.attrs["wbar"], ns_options=dict(ns_options),
-                     land_tol_mm=land_tol_mm)
-    return out
+    return CrossCheck(pd.DataFrame(rows), parameter=parameter, wbar=dg.wbar,
+                      ns_options=dict(ns_options), land_tol_mm=land_tol_mm)
 
 
 IRREGULAR = ("chaotic", "quasi-periodic")
@@ -739,9 +749,9 @@ def _bracket(r, flags, before=None):
     return (float(r[j]), float(r[j + 1]))
 
 
-def ns_impact_scan(df: pd.DataFrame, side: str, ratios=None, n: int = 8,
+def ns_impact_scan(df: Diagram, side: str, ratios=None, n: int = 8,
                    params: Parameters | None = None, land_tol_mm: float = LAND_TOL_MM,
-                   **ns_options) -> pd.DataFrame:
+                   **ns_options) -> ImpactScan:
     """Impact regime of the time integration started on the high branch, over ratios, and
     whether the motions from the two branches still differ there.
 
@@ -753,24 +763,26 @@ def ns_impact_scan(df: pd.DataFrame, side: str, ratios=None, n: int = 8,
     from the nominal 1 (not included) to the range end on ``side`` ("above" or "below").
 
     Two thresholds of the true motion are bracketed on the scanned ratios:
-    ``attrs["bracket"]`` (no impact: the last ratio where NS from the high branch impacts,
+    ``bracket`` (no impact: the last ratio where NS from the high branch impacts,
     next ratio; (None, first) when it impacts nowhere, (last, None) when it still impacts
-    at the end) and ``attrs["single_bracket"]`` (one motion: the last ratio where the
+    at the end) and ``single_bracket`` (one motion: the last ratio where the
     motions differ, next ratio; when they differ at none of the scanned ratios, NS is run
-    from both nominal starts at ratio 1 too, ``attrs["coexisting_nominal"]``: (1, first)
+    from both nominal starts at ratio 1 too, ``coexisting_nominal``: (1, first)
     when the motions differ there, (None, first) when they do not or only one stable HBM
     solution starts them; (last, None) when they still differ at the end).
     :func:`locate_ns_threshold` locates either inside its bracket. A run without an impact
     regime (failed) is an error.
     """
-    parameter = df.attrs["parameter"]
+    dg, _ = _diagram(df)
+    parameter = dg.parameter
     _check_side(side)
-    lo, hi = df.attrs["ratio_range"]
+    lo, hi = dg.ratio_range
     if ratios is None:
         end = hi if side == "above" else lo
         ratios = np.linspace(1.0, end, int(n) + 1)[1:]
     ratios = sorted((float(r) for r in ratios), reverse=(side == "below"))
-    cc = cross_check(df, ratios=ratios, params=params, land_tol_mm=land_tol_mm, **ns_options)
+    cc = cross_check(dg, ratios=ratios, params=params, land_tol_mm=land_tol_mm,
+                     **ns_options).table
     coexisting = _coexisting(cc, land_tol_mm)
     high = cc[cc["start"] == "high"] if (cc["start"] == "high").any() else cc
     high = high.drop_duplicates("ratio", keep="last").reset_index(drop=True)
@@ -780,29 +792,28 @@ def ns_impact_scan(df: pd.DataFrame, side: str, ratios=None, n: int = 8,
     if not high["coexisting"].any():
         # no scanned ratio has two motions: whether the nominal one has decides between
         # (1, first) and (None, first), measured by NS, not assumed from the HBM verdict
-        two = sum(bool(s.get("stable")) for s in df.attrs["starts"] if s.get("ratio", 1.0) == 1.0) >= 2
+        two = sum(bool(s.get("stable")) for s in dg.starts if s.get("ratio", 1.0) == 1.0) >= 2
         nominal = bool(two) and all(_coexisting(
-            cross_check(df, ratios=[1.0], params=params, land_tol_mm=land_tol_mm, **ns_options),
-            land_tol_mm).values())
-    high.attrs.update(side=side, parameter=parameter, land_tol_mm=land_tol_mm,
+            cross_check(dg, ratios=[1.0], params=params, land_tol_mm=land_tol_mm,
+                        **ns_options).table, land_tol_mm).values())
+    return ImpactScan(high, side=side, parameter=parameter, land_tol_mm=land_tol_mm,
                       bracket=_bracket(r, _impacting(high)), coexisting_nominal=nominal,
                       single_bracket=_bracket(r, high["coexisting"], 1.0 if nominal else None))
-    return high
 
 
 NS_CONDITIONS = ("no_impact", "single_solution")
 
 
-def locate_ns_threshold(df: pd.DataFrame, bracket, xtol: float = 0.01,
+def locate_ns_threshold(df: Diagram, bracket, xtol: float = 0.01,
                         params: Parameters | None = None, condition: str = "no_impact",
                         land_tol_mm: float = LAND_TOL_MM, **ns_options) -> dict:
     """A threshold of the true motion inside a bracket of :func:`ns_impact_scan`, by
     bisection: at the middle of the bracket NS is started from the low- and high-branch
     states (:func:`cross_check`) and the bracket end of the same kind moves there, until
-    its width is at most ``xtol``. ``condition`` "no_impact" (``attrs["bracket"]``): the
+    its width is at most ``xtol``. ``condition`` "no_impact" (``bracket``): the
     end where NS from the high branch impacts (regime over the recorded periods not
     "none", settled or not, as the scan counts it) against the end where it does not;
-    "single_solution" (``attrs["single_bracket"]``): the end where the two runs end on
+    "single_solution" (``single_bracket``): the end where the two runs end on
     different motions (:func:`same_motion`) against the end where they end on one.
     Returns ``ratio`` (the middle of the final bracket), ``bracket``, ``evaluations``, and
     the rows of the evaluations (the high start's, with ``coexisting``)."""
@@ -817,7 +828,8 @@ def locate_ns_threshold(df: pd.DataFrame, bracket, xtol: float = 0.01,
     rows = []
 
     def clean(mid):
-        cc = cross_check(df, ratios=[mid], params=params, land_tol_mm=land_tol_mm, **ns_options)
+        cc = cross_check(df, ratios=[mid], params=params, land_tol_mm=land_tol_mm,
+                         **ns_options).table
         high = cc[cc["start"] == "high"] if (cc["start"] == "high").any() else cc
         row = high.iloc[-1].to_dict()
         (row["coexisting"],) = _coexisting(cc, land_tol_mm).values()

@@ -17,9 +17,9 @@ properties, bounded minimisation for extrema, the fold as the extremum of w_bar)
   d4_max and smallest d4_min over the stable solutions, located inside a stable run or
   at its located end.
 
-They take :func:`~geardyn.driveline.response.hbm_response` tables (the Branch in
-``attrs["branch"]``), also joined ones (``attrs["branches"]``, column ``piece``) and
-sweeps of :func:`~geardyn.driveline.response.hbm_sweep`. Values are exact to the
+They take :func:`~geardyn.driveline.response.hbm_response` results (the Branch in
+``.branch``), also joined ones (:class:`~geardyn.driveline.results.Joined`: ``.branches``,
+column ``piece``) and sweeps of :func:`~geardyn.driveline.response.hbm_sweep`. Values are exact to the
 corrector's tolerance; ``tests/driveline/test_located.py`` checks that halving the step
 leaves them unchanged.
 """
@@ -28,22 +28,28 @@ from __future__ import annotations
 import numpy as np
 
 from ..engine.locate import Locator, stability_margin
+from ..engine.result import frame
 from .measures import REGIME_TOL
+from .results import Response
 
 N_SAMPLES = 1024    # samples per base period of the delta_4 statistics (as Branch.stats)
 
 
-def _branches(df):
-    """[(piece id, Branch, row offset in df)] of a response table."""
-    if "piece" in df.columns and df.attrs.get("branches"):
+def _branches(df, name="df"):
+    """[(piece id, Branch, row offset in df)] of a response; a TypeError naming the
+    argument for anything else (a table's ``branch`` column is no Branch)."""
+    if not isinstance(df, Response):
+        raise TypeError(f"{name}: expected a result of geardyn.hbm_response() or "
+                        f"hbm_sweep(), got {type(df).__name__}")
+    if "piece" in df.columns and getattr(df, "branches", None):
         out, start = [], 0
-        for k, br in enumerate(df.attrs["branches"]):
+        for k, br in enumerate(df.branches):
             n = int((df["piece"] == k).sum())
             if br is not None and n:
                 out.append((k, br, start))
             start += n
         return out
-    return [(0, df.attrs["branch"], 0)]
+    return [(0, df.branch, 0)]
 
 
 def refined_extreme(c, E, sign=1.0) -> float:
@@ -136,9 +142,12 @@ def sweep_jumps(sweep, response=None):
     d4_max increases), ``from``/``to`` (the sweep rows around it), ``d4_max_before``,
     ``d4_max_after``, ``exact`` (False where a located property did not change at the
     corrected ends: then the segment's middle)."""
+    _branches(sweep, "sweep")
     if "jump" not in sweep.columns or "branch_index" not in sweep.columns:
         raise ValueError("sweep: not an hbm_sweep table (columns jump, branch_index)")
-    br = (response if response is not None else sweep).attrs["branch"]
+    if response is not None:
+        _branches(response, "response")
+    br = (response if response is not None else sweep).branch
     d = _d4_of(br)
     xs, y = sweep["wbar"].to_numpy(float), sweep["d4_max"].to_numpy(float)
     idx = sweep["branch_index"].to_numpy(int)
@@ -173,7 +182,7 @@ def intervals(df, b, stable_only=True):
     raw = []
     for k, br, off in _branches(df):
         d = _d4_of(br)
-        rows = df.iloc[off:off + len(br)]
+        rows = frame(df).iloc[off:off + len(br)]
         imp = (rows["d4_min"].to_numpy(float) < limit)
         if stable_only:
             imp &= rows["stable"].to_numpy(bool)
@@ -221,7 +230,7 @@ def stable_extreme(df, column="d4_max"):
     sign = 1.0 if column == "d4_max" else -1.0
     best = None
     for k, br, off in _branches(df):
-        rows = df.iloc[off:off + len(br)]
+        rows = frame(df).iloc[off:off + len(br)]
         st = rows["stable"].to_numpy(bool)
         v = sign * rows[column].to_numpy(float)
         if not st.any():

@@ -248,8 +248,8 @@ def parameter_task(params, parameter, ratio, parameter2, ratios2, wbar, nmax=6, 
         rows.append(pts)
     out = _table(rows, HBM_FLOATS)
     out.update(n_solutions=np.array([len(r) for r in rows], float),
-               completed=bool(bif.attrs["complete"]),
-               reason="; ".join(bif.attrs["stop_reasons"]), points=len(bif),
+               completed=bool(bif.completed),
+               reason="; ".join(bif.stop_reasons), points=len(bif),
                seconds=time.perf_counter() - t0)
     return out
 
@@ -342,8 +342,8 @@ def auto_frequency_task(params, parameter, ratio, wbar, nmax=6, eta=2, stability
                 x0 = _start_state(col, full, idx[0], w0, False, pick)
             ns_kw = dict(progress=False, interval=interval,
                          max_interval_periods=max_interval_periods, **(ns_options or {}))
-            df = simulate_sweep(p, g[idx], direction=d, x0=x0, **ns_kw)
-            rows = df.to_dict(orient="records")
+            rows = simulate_sweep(p, g[idx], direction=d, x0=x0,
+                                  **ns_kw).table.to_dict(orient="records")
             # past the run the sweep goes on while its motion still impacts (a rattle
             # carried into cells whose HBM solutions are all quiet: hysteresis HBM cannot
             # see), until it lands on a quiet motion
@@ -352,7 +352,7 @@ def auto_frequency_task(params, parameter, ratio, wbar, nmax=6, eta=2, stability
             while 0 <= j < g.size and answered[j] and not np.isfinite(ns["d4_max"][j, k]) \
                     and rows[-1]["regime"] in ("single", "double"):
                 rows += simulate_sweep(p, [g[j]], direction=d, x0=rows[-1]["state"],
-                                       **ns_kw).to_dict(orient="records")
+                                       **ns_kw).table.to_dict(orient="records")
                 trusted[j] = False
                 j += step
             for row in rows:
@@ -436,7 +436,7 @@ def ns_frequency_task(params, parameter, ratio, wbar, direction, **ns_options) -
     t0 = time.perf_counter()
     p = parameters_at(params, parameter, ratio) if parameter else params
     g = grid(wbar, "wbar")
-    df = simulate_sweep(p, g, direction=direction, progress=False, **ns_options)
+    df = simulate_sweep(p, g, direction=direction, progress=False, **ns_options).table
     df = df.sort_values("wbar").reset_index(drop=True)
     rows = [[_ns_row(r)] for r in df.to_dict(orient="records")]
     out = _table(rows, NS_FLOATS)

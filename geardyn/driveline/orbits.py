@@ -44,7 +44,7 @@ the value of w_bar (or the ratio) it belongs to (default: the range's first valu
 start strictly inside the range is followed both ways. ``period`` (default 1): the
 period multiple of the start orbit; ``start_tol`` / ``start_max_iter``: the integration
 tolerance and Newton iterations of that refinement (default 1e-10, 30). A start that does
-not converge is reported (an empty table with ``attrs["stop_reasons"]``), never used.
+not converge is reported (an empty result with its ``stop_reasons``), never used.
 A frequency response also starts from the impacting HBM solutions
 (``impacting_starts=True``, the default when no ``y0`` is given): the trace from the
 range's end stays on the quiet family, while the impacting period-1 family near w_bar 0.9
@@ -52,7 +52,7 @@ range's end stays on the quiet family, while the impacting period-1 family near 
 impacting HBM solutions (N_max = 6, eta = 2, Floquet's verdict), at the solution nearest
 the run's middle, refined by Newton-shooting and traced both ways for
 ``impacting_points`` points (default ``max_points``); each start, and where its trace
-stopped, is in ``attrs["impacting_starts"]``.
+stopped, is in the result's ``impacting_starts``.
 
 Numbers of this model (Case IV, zeta = 0.013; ``benchmarks/bench_orbits.py``; the
 engine's module docstring has the conditioning, single shooting chosen). The double-sided
@@ -79,6 +79,7 @@ from geardyn.driveline.measures import classify_regime
 from geardyn.driveline.model import as_model
 from geardyn.driveline.parameters import Parameters
 from geardyn.driveline.response import check_warn, format_value, warn_incomplete
+from geardyn.driveline.results import Orbits
 from geardyn.engine.starts import linear_start
 
 MAP_OPTIONS = dict(tol=1e-11, tangent_tol=1e-8, fd_step=1e-5, method="DP5")
@@ -205,7 +206,7 @@ def _event_record(ev, lam_col, value_of=None):
     return d
 
 
-def _finish(df, fam, lam_col, value_of, t0, extra_attrs):
+def _finish(df, fam, lam_col, value_of, t0, extra):
     bif = [_event_record(ev, lam_col, value_of) for ev in fam.events
            if ev["type"] in orbits.EVENT_KINDS and ev.get("located")]
     other = [_event_record(ev, lam_col, value_of) for ev in fam.events
@@ -215,8 +216,8 @@ def _finish(df, fam, lam_col, value_of, t0, extra_attrs):
                      spacings=[float(s) for s in c["spacings"]]) for c in fam.cascades]
     cond = df["cond_newton"].to_numpy(float) if len(df) else np.zeros(0)
     condb = df["cond_bordered"].to_numpy(float) if len(df) else np.zeros(0)
-    df.attrs.update(
-        bifurcations=bif, unlocated_or_other=other, cascades=cascades,
+    return Orbits(
+        df, bifurcations=bif, unlocated_or_other=other, cascades=cascades,
         branches=[br.summary() for br in fam.branches],
         stop_reasons=[f"branch {br.id} (period {br.period}): {br.stop_reason}"
                       for br in fam.branches],
@@ -227,18 +228,13 @@ def _finish(df, fam, lam_col, value_of, t0, extra_attrs):
             newton_max=float(np.max(cond)) if cond.size else np.nan,
             bordered_median=float(np.median(condb)) if condb.size else np.nan,
             bordered_max=float(np.max(condb)) if condb.size else np.nan),
-        **extra_attrs)
-    return df
+        **extra)
 
 
-def _failed(lam_col, value, reason, t0, extra_attrs):
+def _failed(lam_col, value, reason, t0, extra):
     cols = [lam_col] + (["value"] if value else []) + list(COLUMNS)
-    df = pd.DataFrame(columns=cols)
-    df.attrs.update(bifurcations=[], unlocated_or_other=[], cascades=[], branches=[],
-                    stop_reasons=[reason], completed=False,
-                    seconds=time.perf_counter() - t0, evaluations={}, family=None,
-                    conditioning={}, **extra_attrs)
-    return df
+    return Orbits(pd.DataFrame(columns=cols), stop_reasons=[reason], completed=False,
+                  seconds=time.perf_counter() - t0, **extra)
 
 
 MAX_LISTED = 4     # incomplete branches a warning lists by name (the rest: stop_reasons)
@@ -248,15 +244,15 @@ def _warned(df, entry, lam_col, requested, warn):
     """``df``, after the warning of :func:`~geardyn.driveline.response.warn_incomplete`
     when its family is incomplete (``warn``): every branch that stopped inside the
     requested range (``lam_col`` from ... to ..., its stop reason), or why none was traced."""
-    if not warn or df.attrs["completed"]:
+    if not warn or df.completed:
         return df
     start, end = requested
     name = "w_bar" if lam_col == "wbar" else lam_col
     req = f"the requested {name} {format_value(start)} -> {format_value(end)}"
-    fam = df.attrs["family"]
+    fam = df.family
     if fam is None or not fam.branches:
         warn_incomplete(entry, f"no orbit was traced over {req}",
-                        "; ".join(df.attrs["stop_reasons"]), stacklevel=3)
+                        "; ".join(df.stop_reasons), stacklevel=3)
         return df
     stopped = [br for br in fam.branches if not br.completed]
     why = []
@@ -266,7 +262,7 @@ def _warned(df, entry, lam_col, requested, warn):
                 else "no point")
         why.append(f"branch {br.id} (period {br.period}, {span}): {br.stop_reason}")
     if len(stopped) > MAX_LISTED:
-        why.append(f"and {len(stopped) - MAX_LISTED} more (df.attrs['stop_reasons'])")
+        why.append(f"and {len(stopped) - MAX_LISTED} more (stop_reasons)")
     warn_incomplete(entry, f"{len(stopped)} of {len(fam.branches)} branches stopped inside "
                     f"{req}", "; ".join(why), stacklevel=3)
     return df
@@ -274,11 +270,12 @@ def _warned(df, entry, lam_col, requested, warn):
 
 # ------------------------------------------------------------------ entry points
 def orbit_response(params: Parameters, wbar_start: float, wbar_end: float, warn: bool = True,
-                   **options) -> pd.DataFrame:
+                   **options) -> Orbits:
     """Periodic orbits of the driveline from w_bar = ``wbar_start`` to ``wbar_end`` by
     shooting continuation (module docstring), the period-doubling cascade included.
 
-    Returns a DataFrame shaped like :func:`geardyn.hbm_response` (rows in branch order,
+    Returns a :class:`~geardyn.driveline.results.Orbits`, rows shaped like
+    :func:`geardyn.hbm_response`'s (rows in branch order,
     the start branch first, then each switched branch): ``wbar, d4_max, d4_mean, d4_min``
     (mm; extrema over the orbit located on the integrator's dense interpolant, the mean
     its exact integral), ``regime``, ``stable`` (all Floquet multipliers inside the unit
@@ -289,7 +286,7 @@ def orbit_response(params: Parameters, wbar_start: float, wbar_end: float, warn:
     ``cond_newton`` / ``cond_bordered`` (condition numbers of the scaled Phi - I and of the
     bordered arclength matrix), ``state`` ([q, q'] at excitation phase 0).
 
-    ``df.attrs``: ``bifurcations`` (located points: wbar, type, multiplier, branch, period,
+    Its facts: ``bifurcations`` (located points: wbar, type, multiplier, branch, period,
     lam_error_bound, d4 stats, switched/child), ``cascades`` (PD w_bar per period, measured
     Feigenbaum ratios), ``branches`` (period, parent, points, stop reason), ``stop_reasons``,
     ``completed``, ``seconds``, ``conditioning``, ``evaluations``, ``family`` (the engine's
@@ -366,7 +363,7 @@ def _impacting_families(params, system, M, fam, lo, hi, eng, points):
     # (only a source of starts: how far it got shows in the starts found, no warning)
     hb = hbm_response(params, min(lo, 0.8), max(hi, 1.05), nmax=6, eta=2,
                       stability="floquet", verify=False, measures=False, warn=False)
-    br = hb.attrs["branch"]
+    br = hb.branch
     lam = np.asarray(br.lam)
     imp = ((hb["regime"] != "none").to_numpy()) & (lam >= lo) & (lam <= hi)
     out, branches, events, cascades = [], list(fam.branches), list(fam.events), \
@@ -456,7 +453,7 @@ def _held(branches, y, wbar, M, tol=1e-6):
 
 def orbit_bifurcation(params: Parameters, parameter: str, ratio_start: float,
                       ratio_end: float, wbar: float = 0.9, warn: bool = True,
-                      **options) -> pd.DataFrame:
+                      **options) -> Orbits:
     """Periodic orbits at fixed ``wbar`` while ``parameter`` / nominal runs from
     ``ratio_start`` to ``ratio_end`` (module docstring); ``parameter`` any named parameter
     of the model (the paper's figures: T_Du, zeta, k_C4, I_f, I_ou), the System rebuilt at
@@ -464,7 +461,7 @@ def orbit_bifurcation(params: Parameters, parameter: str, ratio_start: float,
     T_Du re-closes the load balance), w = wbar * w_n of the changed parameters.
 
     Columns as :func:`orbit_response` with ``ratio`` and ``value`` (the parameter) in place
-    of ``wbar``; ``df.attrs`` likewise (located points by ``ratio`` and ``value``) plus
+    of ``wbar``; the facts likewise (located points by ``ratio`` and ``value``) plus
     ``parameter, nominal, wbar``. An incomplete family warns as in :func:`orbit_response`
     unless ``warn=False``.
     """

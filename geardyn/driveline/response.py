@@ -29,20 +29,20 @@ largest Floquet multiplier of the accepted orbit. :func:`steady_state` is one su
 frequency. Default start (``x0=None``, ``"linear"``): the linear response around the
 static equilibrium (:mod:`geardyn.engine.starts`); ``"static"``: the equilibrium at rest.
 
-The ``df.attrs`` of every table here are listed in docs/architecture.md
-("DataFrame attrs").
+The results are values (:mod:`geardyn.driveline.results`): :class:`Response`,
+:class:`Sweep` and :class:`TimeSweep`, their rows by ``to_frame()``.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 import time
 import warnings
 
 import numpy as np
 import pandas as pd
 
+from .._checks import check_flag, check_integer, check_number, is_real as _is_real
 from ..engine import lyapunov as lyap
 from ..engine import rk
 from ..engine import stability as _stability
@@ -57,6 +57,7 @@ from . import impacts as _impacts
 from .measures import classify_regime
 from .model import Driveline, as_model
 from .parameters import Parameters
+from .results import Response, Sweep, TimeSweep
 
 COLUMNS = ("wbar", "d4_max", "d4_mean", "d4_min", "regime", "stable", "mu_max",
            "newton_iterations", "fold", "bifurcation") + _impacts.COLUMNS
@@ -66,35 +67,6 @@ COLUMNS = ("wbar", "d4_max", "d4_mean", "d4_min", "regime", "stable", "mu_max",
 # The public entry points check their arguments before any work and name the argument the
 # user typed (``wbar_start``, not the engine's ``w_start``): ValueError for a bad value,
 # TypeError for a wrong ``params``.
-def _is_real(v) -> bool:
-    return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
-
-
-def check_number(name, v, positive=False) -> float:
-    """``v`` as a float, or a ValueError naming ``name`` (finite; > 0 if ``positive``)."""
-    try:
-        ok = _is_real(v) and math.isfinite(v) and (not positive or v > 0)
-    except OverflowError:
-        ok = False
-    if not ok:
-        raise ValueError(f"{name}: must be a {'positive ' if positive else ''}finite number, "
-                         f"got {v!r}")
-    return float(v)
-
-
-def check_integer(name, v, low=1) -> int:
-    """``v`` as an int >= ``low``, or a ValueError naming ``name``."""
-    if not isinstance(v, numbers.Integral) or isinstance(v, (bool, np.bool_)) or v < low:
-        raise ValueError(f"{name}: must be an integer >= {low}, got {v!r}")
-    return int(v)
-
-
-def check_flag(name, v) -> bool:
-    if not isinstance(v, (bool, np.bool_)):
-        raise ValueError(f"{name}: must be True or False, got {v!r}")
-    return bool(v)
-
-
 def check_warn(warn) -> bool:
     """The ``warn`` argument of the tracing entry points (True or False, else a
     ValueError naming ``warn``)."""
@@ -103,7 +75,7 @@ def check_warn(warn) -> bool:
 
 # ------------------------------------------------------------- incomplete results
 # A traced branch, diagram or family that does not cover the requested range is returned
-# as far as it got (its attrs say so); the entry point also warns, unless ``warn=False``.
+# as far as it got (its result says so); the entry point also warns, unless ``warn=False``.
 # One implementation for all of them: :func:`warn_incomplete`.
 def format_value(v) -> str:
     """A parameter value (w_bar, ratio) as the incompleteness warnings print it."""
@@ -229,12 +201,8 @@ def branch_table(br, b, param_col="wbar", n_samples=1024, measures=True):
          else {k: np.full(len(br), np.nan) for k in _impacts.COLUMNS})
     for k in _impacts.COLUMNS:
         df[k] = m[k]
-    df.attrs["branch"] = br
-    df.attrs["stability"] = br.verdict.name if br.verdict is not None else ""
-    df.attrs["completed"] = br.completed
-    df.attrs["stop_reason"] = br.stop_reason
-    df.attrs["seconds"] = br.seconds
-    return df
+    return Response(df, branch=br, stability=br.verdict.name if br.verdict is not None else "",
+                    completed=br.completed, stop_reason=br.stop_reason, seconds=br.seconds)
 
 
 def _mu_max(br, i):
@@ -247,7 +215,7 @@ def _mu_max(br, i):
 
 def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability="floquet",
                  verify=True, measures=True, warn=True, **options):
-    """HBM branch of the driveline from w_bar_start to w_bar_end: DataFrame (branch order).
+    """HBM branch of the driveline from w_bar_start to w_bar_end, rows in branch order.
 
     Columns ``wbar, d4_max, d4_mean, d4_min`` (mm), ``regime``, ``stable`` (the verdict
     ``stability``), ``mu_max`` (its largest multiplier modulus), ``newton_iterations``,
@@ -256,11 +224,11 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
     ``impacts_drive, impacts_coast`` per period, ``impact_energy`` J per period,
     ``rattle_power`` W, ``impact_speed_max`` m/s, ``energy_input``,
     ``dissipated_damping/clutch/mesh`` J per period, ``energy_residual``; NaN with
-    ``measures=False``). The Branch
-    (harmonics, ``time(i, "d4")``) is in ``df.attrs["branch"]``; ``df.attrs["completed"]`` is
-    False, with ``df.attrs["stop_reason"]``, if the range was not covered (every attr:
-    docs/architecture.md, "DataFrame attrs"); the call then also warns (a UserWarning
-    naming where the branch stopped and why) unless ``warn=False``.
+    ``measures=False``), as a :class:`~geardyn.driveline.results.Response`: the rows by
+    ``to_frame()``, the Branch (harmonics, ``time(i, "d4")``) as ``.branch``;
+    ``.completed`` is False, with ``.stop_reason``, if the range was not covered; the call
+    then also warns (a UserWarning naming where the branch stopped and why) unless
+    ``warn=False``.
 
     ``stability``: ``"floquet"`` (the default; True means it too) - the multipliers of the
     HBM solution's linearisation, converged in time (:mod:`geardyn.engine.floquet`) - or
@@ -301,7 +269,7 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
     df = branch_table(br, model.b, measures=measures)
     if verify:
         check_orbits(df, nearest=verify == "nearest")
-    df.attrs["settings"] = dict(nmax=nmax, eta=eta, wbar_start=wbar_start, wbar_end=wbar_end,
+    df.settings = dict(nmax=nmax, eta=eta, wbar_start=wbar_start, wbar_end=wbar_end,
                                 verify=verify, stability=stability.name if stability else False,
                                 params=model.describe(), **{k: v for k, v in options.items()
                                                             if k != "progress"})
@@ -311,18 +279,18 @@ def hbm_response(params, wbar_start=0.8, wbar_end=1.05, nmax=6, eta=2, stability
     return df
 
 
-def check_orbits(df, nearest=False):
-    """Add the shooting check of :func:`hbm_response` (``verify``) to a response table, in
-    place: ``return_residual`` and ``orbit`` at every point, with ``nearest`` also
-    ``orbit_distance`` (mm). Returns ``df``."""
-    br = df.attrs["branch"]
+def check_orbits(response, nearest=False):
+    """Add the shooting check of :func:`hbm_response` (``verify``) to a
+    :class:`~geardyn.driveline.results.Response`, in place: columns ``return_residual`` and
+    ``orbit`` at every point, with ``nearest`` also ``orbit_distance`` (mm). Returns it."""
+    br, df = response.branch, response.table
     df["return_residual"] = [return_residual(br, i) for i in range(len(br))]
     df["orbit"] = df["return_residual"] <= ORBIT_RESIDUAL
     df["motion_ok"] = df["orbit"] & (df["stable"] == True)  # noqa: E712 (None: not computed)
     if nearest:
         df["orbit_distance"] = [1e3 * nearest_orbit(br, i, br.system.observed)[1]
                                 for i in range(len(br))]
-    return df
+    return response
 
 
 def sweep_path(lam, stable, direction):
@@ -364,12 +332,13 @@ def hbm_sweep(params, wbar_start=0.8, wbar_end=1.05, direction="up", nmax=6, eta
     """What a slow frequency sweep follows, from the HBM branch (see module docstring).
 
     ``direction="up"`` sweeps from min(w_start, w_end) to the max, ``"down"`` the other way;
-    ``response`` may pass a :func:`hbm_response` table traced in that direction to reuse it.
-    Returns a DataFrame like :func:`hbm_response`, monotonic in w_bar, plus ``jump`` and
-    ``branch_index`` (row of the response table). A sweep read off a branch that did not
-    cover the range (``attrs["completed"]`` False, traced here or passed as ``response``)
+    ``response`` may pass a :func:`hbm_response` result traced in that direction to reuse
+    it. Returns a :class:`~geardyn.driveline.results.Sweep`: the rows of the response,
+    monotonic in w_bar, plus ``jump`` and ``branch_index`` (row of the response), and the
+    response's facts plus ``direction`` and ``sweep_end``. A sweep read off a branch that
+    did not cover the range (``completed`` False, traced here or passed as ``response``)
     warns, as :func:`hbm_response` does, unless ``warn=False``; a sweep that ends because
-    the branch loses stability (``attrs["sweep_end"]``) is a result, not a warning.
+    the branch loses stability (``sweep_end``) is a result, not a warning.
     """
     if not isinstance(direction, str) or direction not in ("up", "down"):
         raise ValueError(f"direction: must be 'up' or 'down', got {direction!r}")
@@ -378,9 +347,9 @@ def hbm_sweep(params, wbar_start=0.8, wbar_end=1.05, direction="up", nmax=6, eta
     wbar_end = check_number("wbar_end", wbar_end, positive=True)
     if wbar_start == wbar_end:
         raise ValueError(f"wbar_end: must differ from wbar_start ({wbar_start!r})")
-    if response is not None and (not isinstance(response, pd.DataFrame)
+    if response is not None and (not isinstance(response, Response)
                                  or not {"wbar", "stable"} <= set(response.columns)):
-        raise ValueError("response: must be a table of hbm_response() (traced in the sweep "
+        raise ValueError("response: must be a result of hbm_response() (traced in the sweep "
                          f"direction), got {type(response).__name__}")
     warn = check_warn(warn)
     lo, hi = sorted((wbar_start, wbar_end))
@@ -392,10 +361,10 @@ def hbm_sweep(params, wbar_start=0.8, wbar_end=1.05, direction="up", nmax=6, eta
                              "got False")
         # the sweep warns for its branch itself (below), once
         response = hbm_response(params, start, end, nmax=nmax, eta=eta, warn=False, **options)
-    df = response
+    resp, df = response, response.table
     if not len(df):
         raise ValueError(f"wbar_start, wbar_end: the HBM branch of the sweep has no point "
-                         f"({df.attrs.get('stop_reason', 'no reason given')})")
+                         f"({resp.stop_reason or 'no reason given'})")
     if df["stable"].isna().any():
         raise ValueError("response: a sweep needs the stability of every point")
     sgn = 1.0 if direction == "up" else -1.0
@@ -403,23 +372,22 @@ def hbm_sweep(params, wbar_start=0.8, wbar_end=1.05, direction="up", nmax=6, eta
     out = df.iloc[idx].reset_index(drop=True).copy()
     out["jump"] = jumps
     out["branch_index"] = idx
-    out.attrs.update(df.attrs)
-    out.attrs["direction"] = direction
     last = int(idx[-1])
     if last == len(df) - 1:
-        out.attrs["sweep_end"] = "reached the end of the branch"
+        sweep_end = "reached the end of the branch"
     else:
-        out.attrs["sweep_end"] = (
+        sweep_end = (
             f"the sweep stops at w_bar={df['wbar'].iloc[last]:.5f}: the branch loses stability "
             "there and no stable part of the traced branch continues the sweep (a period "
             "doubling or a branch not traced)")
-    if warn and not df.attrs.get("completed", True):
-        br = df.attrs.get("branch")
+    if warn and not resp.completed:
+        br = resp.branch
         lam = br.lam if br is not None else df["wbar"].to_numpy(float)
         warn_incomplete("hbm_sweep", stopped_at("w_bar", lam, start, end,
                                                 "the HBM branch of the sweep"),
-                        df.attrs.get("stop_reason", "no reason given"))
-    return out
+                        resp.stop_reason or "no reason given")
+    return Sweep(out, **{k: v for k, v in resp.facts().items() if k in Response.fact_names()},
+                 direction=direction, sweep_end=sweep_end)
 
 
 # -------------------------------------------------------------------------------- NS
@@ -702,7 +670,7 @@ def simulate_sweep(params, wbar, direction="up", x0=None, progress=True, interva
 
     ``wbar``: the frequencies (w/omega_ref), visited in increasing order for
     ``direction="up"`` and decreasing for ``"down"``. ``x0``: start state of the first
-    frequency (None/"linear", "static", or a state such as ``df.attrs["final_state"]`` of
+    frequency (None/"linear", "static", or a state such as the ``final_state`` of
     another sweep). ``options``: fields of :class:`~geardyn.engine.steady.SteadyOptions`
     (``tol``, ``ss_tol``,
     ``max_periods``, ``accelerate``, ...). ``progress``: tqdm bar (False to disable).
@@ -727,8 +695,8 @@ def simulate_sweep(params, wbar, direction="up", x0=None, progress=True, interva
     columns ``rattle_power_hw``, ``impact_energy_hw`` (half-widths; 0 for a periodic
     motion, whose recorded periods repeat exactly) and ``ci_periods``; the impact and
     energy columns are then the means over those periods.
-    ``df.attrs``: ``final_state`` (list), ``direction``,
-    ``options`` (docs/architecture.md, "DataFrame attrs").
+    Returns a :class:`~geardyn.driveline.results.TimeSweep` (also ``final_state``,
+    ``direction``, ``options``).
     """
     if not isinstance(direction, str) or direction not in ("up", "down"):
         raise ValueError(f"direction: must be 'up' or 'down', got {direction!r}")
@@ -784,11 +752,8 @@ def simulate_sweep(params, wbar, direction="up", x0=None, progress=True, interva
     finally:
         if bar is not None:
             bar.close()
-    df = pd.DataFrame(rows)
-    df.attrs["final_state"] = [float(v) for v in y]
-    df.attrs["direction"] = direction
-    df.attrs["options"] = dataclasses.asdict(opt)
-    return df
+    return TimeSweep(pd.DataFrame(rows), final_state=[float(v) for v in y],
+                     direction=direction, options=dataclasses.asdict(opt))
 
 
 def locate_sweep_switch(params, wbar_before, wbar_after, state, switched, xtol=1e-4,
@@ -890,7 +855,7 @@ def ns_impact_intervals(params, wbar, directions=("up", "down"), xtol=1e-3, x0=N
         sw = simulate_sweep(params, wbar, direction=d, x0=x0, progress=False, **options)
         sweeps[d] = sw
         wb = sw["wbar"].to_numpy(float)
-        hit = np.array([impacts(row, f"{d}-sweep") for _, row in sw.iterrows()], bool)
+        hit = np.array([impacts(row, f"{d}-sweep") for _, row in sw.table.iterrows()], bool)
         start, own = wb[0], []
         for i in range(1, wb.size):
             if hit[i] == hit[i - 1]:

@@ -1,7 +1,8 @@
 """The generic solvers: no driveline, no paper (docs/architecture.md).
 
 ``forces`` (force-law kernels and their registry), ``system`` (M, C, K + elements),
-``lapack`` (the LAPACK bindings of the kernels), ``hbm`` (harmonic basis, AFT residual),
+``lapack`` (the LAPACK bindings of the kernels), ``result`` (results as values: rows and
+typed facts), ``hbm`` (harmonic basis, AFT residual),
 ``newton`` (Newton, compiled HBM Newton, the fixed-frequency solve, the tangent),
 ``hill`` (Hill's Floquet exponents), ``floquet`` (the converged time-domain multipliers of an
 HBM solution's linearisation), ``stability`` (the one seam choosing between them),

@@ -45,21 +45,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 from typing import Protocol
 
 import numpy as np
 
-
-def _positive(name, v):
-    if (not isinstance(v, numbers.Real) or isinstance(v, bool) or not math.isfinite(v)
-            or v <= 0):
-        raise ValueError(f"{name}: must be a positive finite number, got {v!r}")
-
-
-def _integer(name, v, low):
-    if not isinstance(v, numbers.Integral) or isinstance(v, bool) or v < low:
-        raise ValueError(f"{name}: must be an integer >= {low}, got {v!r}")
+from .._checks import check_integer, check_number
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,9 +81,9 @@ class StepOptions:
 
     def __post_init__(self):
         for name in ("ds_min", "ds_max", "lam_scale", "max_angle"):
-            _positive(name, getattr(self, name))
+            check_number(name, getattr(self, name), positive=True)
         if self.ds is not None:
-            _positive("ds", self.ds)
+            check_number("ds", self.ds, positive=True)
         if not self.ds_min <= self.ds_max:
             raise ValueError(f"ds_min, ds_max: need ds_min <= ds_max, got ds_min="
                              f"{self.ds_min!r} > ds_max={self.ds_max!r}")
@@ -104,7 +94,7 @@ class StepOptions:
             raise ValueError(f"max_angle: a turn in rad within (0, pi], got {self.max_angle!r}")
         for name, low in (("max_points", 1), ("max_iter", 1), ("target_iter", 1),
                           ("max_rewinds", 0), ("rewind_points", 1)):
-            _integer(name, getattr(self, name), low)
+            check_integer(name, getattr(self, name), low)
         if self.progress is not None and not callable(self.progress):
             raise ValueError(f"progress: must be a callable progress(branch) or None, got "
                              f"{self.progress!r}")

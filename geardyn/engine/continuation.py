@@ -46,6 +46,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from .._checks import check_integer, check_number
 from . import arclength, hbm
 from . import stability as _stability
 from .newton import NEWTON_TOL, hbm_problem, newton, newton_hbm, solve_fixed, tangent
@@ -134,8 +135,8 @@ class TraceOptions(arclength.StepOptions):
 
     def __post_init__(self):
         super().__post_init__()
-        arclength._positive("tol", self.tol)
-        arclength._integer("hill_workers", self.hill_workers, 0)
+        check_number("tol", self.tol, positive=True)
+        check_integer("hill_workers", self.hill_workers, 0)
 
 
 def trace_options(options: dict, **defaults) -> TraceOptions:

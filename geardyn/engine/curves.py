@@ -24,6 +24,8 @@ by cubic Hermite interpolation (:func:`fold_points`).
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 
@@ -31,12 +33,40 @@ from . import hbm
 from . import stability as _stability
 from .continuation import continue_parameter
 from .newton import solve_fixed
+from .result import Result, frame
 
 SAME_TOL = 1e-6      # two Newton solutions are one when max |dX / x_scale| < SAME_TOL
 TURNED_BACK = "branch turned back out of the range"
 LOOP = "the branch closes onto itself"
 CURVE_COLUMNS = ("p", "max", "mean", "min", "stable", "fold", "leg", "newton_iterations",
                  "bifurcation", "branch", "curve")
+
+
+@dataclasses.dataclass(eq=False, repr=False)
+class Curves(Result):
+    """The curves of :func:`parameter_diagram`: rows ``p, max, mean, min, stable, fold,
+    leg, newton_iterations, bifurcation, branch`` (piece: one polyline), ``curve``
+    (connected curve), in curve order."""
+
+    starts: list = dataclasses.field(default_factory=list)
+    """Per start: ``index, p, curve, note`` and, refined, ``max, mean, min, stable, X``."""
+    curves: list = dataclasses.field(default_factory=list)
+    """Per connected curve: ``start, joined, legs`` (each leg ``direction, leg, points,
+    completed, stop_reason, seconds, corners, p_first, p_last``), ``complete,
+    down_failed, up_failed, ends, covered, merged_into, curve``."""
+    completed: bool = False
+    """Every curve complete (left the range at both ends) or covered (a failed end lies
+    on another curve)."""
+    stop_reasons: list = dataclasses.field(default_factory=list)
+    """One line per leg: curve, start, direction, leg and its stop reason."""
+    folds: list = dataclasses.field(default_factory=list)
+    """Hermite-refined folds: ``p, vertex_p, point, max, mean, min, leg, branch, curve,
+    row``."""
+    harmonics: np.ndarray | None = None
+    """rows x H x n, the (nmax, eta) layout."""
+    lam_scale: float = 1.0
+    p_range: tuple = (0.0, 0.0)
+    p0: float = 0.0
 
 
 def check_range(p_start, p_end, p0, names=("p_start", "p_end")):
@@ -380,9 +410,7 @@ def parameter_diagram(system_of, starts, p0, p_start, p_end, wbar, nmax=6, eta=2
 
     Returns a DataFrame in curve order with ``p, max, mean, min, stable, fold, leg,
     newton_iterations, bifurcation, branch`` (piece id: one polyline) and ``curve``
-    (connected-curve id); its ``attrs`` are listed in docs/architecture.md ("DataFrame
-    attrs"): ``starts``, ``curves``, ``complete``, ``stop_reasons``, ``folds``,
-    ``harmonics`` (rows x H x n, (nmax, eta) layout), ``lam_scale``, ``p_range``, ``p0``.
+    (connected-curve id), as a :class:`Curves` (its fields: the class).
     """
     check_range(p_start, p_end, p0, names=("p_start", "p_end"))
     lo, hi = float(p_start), float(p_end)
@@ -400,9 +428,8 @@ def parameter_diagram(system_of, starts, p0, p_start, p_end, wbar, nmax=6, eta=2
         d, X, f = _curve_rows(c, output, scale, lam_scale)
         tables.append(dict(curve=cid, df=d, X=X, folds=f, meta=_curve_meta(c)))
     pieces = _merge_overlaps(tables, _OnCurve(system_of, wbar, bases_, lam_scale))
-    df = _join_pieces(pieces, tables, start_info, bases_[1].H, system_of(p0).n)
-    df.attrs.update(lam_scale=lam_scale, p_range=(lo, hi), p0=float(p0))
-    return df
+    return _join_pieces(pieces, tables, start_info, bases_[1].H, system_of(p0).n,
+                        lam_scale=lam_scale, p_range=(lo, hi), p0=float(p0))
 
 
 def _refine_starts(system_of, starts, more_starts, p0, lo, hi, wbar, bases_, output, scale,
@@ -462,10 +489,10 @@ def _trace_curves(start_info, systems, system_of, lo, hi, wbar, nmax, eta, bases
     return curves
 
 
-def _join_pieces(pieces, tables, start_info, H, n):
-    """The pieces as one table in curve order (module docstring), with the attrs of
-    :func:`parameter_diagram` but the range; curve ids renumbered 0, 1, ... as they
-    appear among the pieces."""
+def _join_pieces(pieces, tables, start_info, H, n, **fields):
+    """The pieces as one :class:`Curves` in curve order (module docstring), ``fields``
+    its scale and range; curve ids renumbered 0, 1, ... as they appear among the
+    pieces."""
     def merged(cid):
         into = tables[cid]["meta"]["merged_into"]
         return into[0] if into else cid
@@ -494,20 +521,20 @@ def _join_pieces(pieces, tables, start_info, H, n):
     metas = [t["meta"] for t in tables]
     for t, m in zip(tables, metas):
         m["curve"] = renum.get(merged(t["curve"]))
-    df.attrs.update(
-        starts=start_info, curves=metas,
-        complete=bool(metas) and all(m["complete"] or m["covered"] for m in metas),
+    return Curves(
+        df, starts=start_info, curves=metas,
+        completed=bool(metas) and all(m["complete"] or m["covered"] for m in metas),
         stop_reasons=[f"curve {m['curve']} (start {m['start']}) {g['direction']} leg "
                       f"{g['leg']}: {g['stop_reason']}" for m in metas for g in m["legs"]],
-        folds=folds, harmonics=np.concatenate(harm) if harm else np.zeros((0, H, n)))
-    return df
+        folds=folds, harmonics=np.concatenate(harm) if harm else np.zeros((0, H, n)),
+        **fields)
 
 
 # ----------------------------------------------------------------------------- read-outs
 def polylines(df, x="p", y=None):
-    """Per piece of a curve table: (branch id, row labels, x, y or None, stable) arrays in
-    curve order."""
-    for bid, g in df.groupby("branch", sort=True):
+    """Per piece of a curve table (a :class:`Curves`, a diagram or their frame): (branch
+    id, row labels, x, y or None, stable) arrays in curve order."""
+    for bid, g in frame(df).groupby("branch", sort=True):
         yield (bid, g.index.to_numpy(), g[x].to_numpy(float),
                g[y].to_numpy(float) if y in g else None, g["stable"].to_numpy(bool))
 

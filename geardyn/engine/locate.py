@@ -11,9 +11,14 @@ and each trial point z(u) is corrected back onto the branch by the tracer's own 
 in the hyperplane through z(u) orthogonal to the chord (pseudo-arclength with the chord as
 direction: valid through folds, where lam is not monotone in u). A scalar quantity g of a
 solution (the minimum of an output, the stability margin, ...) is then located where
-g = level by Brent's method on u, and an extremum of g by a bounded scalar minimisation:
+g = level by :func:`root` on u, and an extremum of g by a bounded scalar minimisation:
 the located value depends on the points only through the bracket, and is exact to the
 corrector's tolerance (geardyn.engine.newton.NEWTON_TOL) and the root finder's ``xtol``.
+
+Two one-dimensional searches serve every event geardyn locates, whatever it traced:
+:func:`root` for a sign change of a continuous quantity (a test function of an orbit's
+multipliers, the margin of an HBM point, an output against a threshold) and
+:func:`bisect` for a yes/no property (stable, impacting, a different motion).
 
 :class:`Locator` does this for one branch; ``g(point)`` receives a :class:`Point` (the
 corrected solution y = [X, lam], its Newton result with the Jacobian [dR/dX | dR/dlam] and
@@ -104,24 +109,22 @@ class Locator:
 
     def root(self, i, g, level=0.0, xtol=1e-10):
         """The point between i-1 and i where g(point) = level (g - level changing sign
-        over the segment); None when it does not, or a corrector fails."""
+        over the segment; :func:`root` on u to ``xtol``); None when it does not, or a
+        corrector fails."""
         def f(u):
             pt = self.point(i, u)
-            if not pt.converged:
-                raise _Failed(pt.result.reason)
-            return g(pt) - level
-        try:
-            fa, fb = f(0.0), f(1.0)
-            if fa == 0.0:
-                return self.point(i, 0.0)
-            if fb == 0.0:
-                return self.point(i, 1.0)
-            if fa * fb > 0:
-                return None
-            u = scipy.optimize.brentq(f, 0.0, 1.0, xtol=xtol, rtol=4 * np.finfo(float).eps)
-        except _Failed:
+            return g(pt) - level if pt.converged else None
+        fa, fb = f(0.0), f(1.0)
+        if fa is None or fb is None:
             return None
-        return self.point(i, u)
+        if fa == 0.0:
+            return self.point(i, 0.0)
+        if fb == 0.0:
+            return self.point(i, 1.0)
+        if fa * fb > 0:
+            return None
+        br = root(f, 0.0, 1.0, fa, fb, xtol)
+        return None if br.failed else self.point(i, br.best())
 
     def boundary(self, i, predicate, utol=1e-9):
         """Where a yes/no property of the solution (stable, impacting, ...) changes between
@@ -162,8 +165,72 @@ class Locator:
         return self.point(best[1], best[2])
 
 
-class _Failed(Exception):
-    pass
+@dataclasses.dataclass
+class Bracket:
+    """The end of :func:`root`: the final bracket [lo, hi] with the values there (lo's
+    sign is the start's ``f_lo``), the evaluations made, and ``failed`` when ``f`` had no
+    value inside (the bracket is then the last one with values at both ends)."""
+    lo: float
+    hi: float
+    f_lo: float
+    f_hi: float
+    evaluations: int
+    failed: bool = False
+
+    def best(self) -> float:
+        """The end where |f| is smaller (lo on a tie)."""
+        return self.hi if abs(self.f_hi) < abs(self.f_lo) else self.lo
+
+
+def root(f, lo, hi, f_lo, f_hi, xtol, max_iter=100, scale=1.0) -> Bracket:
+    """A zero of ``f`` between ``lo`` and ``hi`` (``f_lo``, ``f_hi`` of opposite signs):
+    the Illinois method (regula falsi, the value at the end kept twice in a row halved),
+    safeguarded by bisection where the secant leaves the bracket, is not finite, or
+    the bracket did not halve in two steps; trials are kept 1e-3 of the width off the
+    ends (a noisy f, e.g. an integration, repeats itself there). Stops when
+    ``scale`` |hi - lo| <= ``xtol``, after ``max_iter`` evaluations, or on an exact zero
+    (lo = hi). ``f(x)`` returns a float, or None when it has no value at x (a failed
+    corrector): the middle is tried instead, and a second None ends the search
+    (``failed``). Superlinear where f is smooth and never worse than bisection, with one
+    evaluation per step: it serves the expensive events (an orbit's test functions, one
+    shooting corrector per trial) and the cheap ones (an HBM point, a threshold on a
+    curve) alike.
+    """
+    side, n, widths = 0, 0, [abs(hi - lo)]
+    failed = False
+    while scale * abs(hi - lo) > xtol and n < max_iter:
+        c = hi - f_hi * (hi - lo) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (lo + hi)
+        w = hi - lo
+        if (not np.isfinite(c) or not min(lo, hi) < c < max(lo, hi)
+                or (len(widths) >= 3 and abs(w) > 0.5 * widths[-3])):
+            c = 0.5 * (lo + hi)
+        eps = 1e-3 * abs(w)
+        c = min(max(c, min(lo, hi) + eps), max(lo, hi) - eps)
+        fc = f(c)
+        n += 1
+        if fc is None:
+            c = 0.5 * (lo + hi)
+            fc = f(c)
+            n += 1
+            if fc is None:
+                failed = True
+                break
+        if fc == 0.0:
+            lo = hi = c
+            f_lo = f_hi = 0.0
+            break
+        if np.sign(fc) == np.sign(f_hi):
+            hi, f_hi = c, fc
+            if side == -1:
+                f_lo *= 0.5
+            side = -1
+        else:
+            lo, f_lo = c, fc
+            if side == +1:
+                f_hi *= 0.5
+            side = +1
+        widths.append(abs(hi - lo))
+    return Bracket(lo, hi, f_lo, f_hi, n, failed)
 
 
 def bisect(switched, before, after, xtol):

@@ -28,7 +28,9 @@ Every accepted point gets an accurate evaluation: the Floquet multipliers (eigen
 Phi = dP_p/dy), the unit tangent (null vector of [Phi - I, G], oriented along the previous
 one), the orientation sign det [J; t^T] and the condition numbers of Phi - I and of the
 bordered matrix. The loop is the one of every branch (:mod:`geardyn.engine.arclength`,
-with the adaptive rewind off by default, ``max_rewinds=0``): ds x clip(sqrt(target_iter /
+its adaptive rewind included: a trace stuck at ``ds_min``, as between the grazing folds
+of an impacting branch, goes back a few points and retries with shorter steps and smaller
+turns before it stops): ds x clip(sqrt(target_iter /
 iterations), 1/2, 2); halved on a failed corrector, a turn of the tangent by more than
 ``max_angle`` (unless a corner: the secant within ``max_angle`` of both tangents, as at a
 grazing contact), a flip of the orientation sign (a step across a tight fold; accepted at
@@ -101,7 +103,8 @@ import time
 
 import numpy as np
 
-from geardyn.engine import arclength, rk
+from geardyn._checks import check_integer, check_number
+from geardyn.engine import arclength, locate, rk
 from geardyn.engine.system import System
 
 JACOBIAN_MODES = ("none", "newton", "accurate")
@@ -417,12 +420,11 @@ class ShootingMap(PoincareMap):
 @dataclasses.dataclass(frozen=True)
 class OrbitOptions(arclength.StepOptions):
     """Settings of :func:`continue_orbits` (see the module docstring): the shared
-    :class:`~geardyn.engine.arclength.StepOptions` with the defaults of shooting (the
-    adaptive rewind off: ``max_rewinds=0``), and the fields below."""
+    :class:`~geardyn.engine.arclength.StepOptions` with the defaults of shooting, and the
+    fields below."""
     ds: float = 0.05              # first arclength step (scaled units)
     max_points: int = 2000        # per branch (located points included)
     max_iter: int = 12            # corrector iterations
-    max_rewinds: int = 0          # the adaptive rewind (arclength): off for shooting
     max_newton_step: float = 0.5  # scaled 2-norm limit of one Newton step
     max_correction: float = 0.5   # |z_new - z_predicted| <= max_correction * ds, else shorter
     max_multiplier_change: float = 0.25  # per step (see _multiplier_change), ...
@@ -454,11 +456,11 @@ class OrbitOptions(arclength.StepOptions):
                      "multiplier_change_min_ds", "step_tol", "locate_tol", "cascade_spacing",
                      "switch_step", "rejoin_tol", "noise_floor", "crossing_tol",
                      "ns_min_angle"):
-            arclength._positive(name, getattr(self, name))
+            check_number(name, getattr(self, name), positive=True)
         if self.res_tol is not None:
-            arclength._positive("res_tol", self.res_tol)
+            check_number("res_tol", self.res_tol, positive=True)
         for name in ("locate_max_iter", "max_period", "max_branches"):
-            arclength._integer(name, getattr(self, name), 1)
+            check_integer(name, getattr(self, name), 1)
         loc = (self.locate,) if isinstance(self.locate, str) else tuple(self.locate)
         for k in loc:
             if k not in EVENT_KINDS:
@@ -885,9 +887,10 @@ class _Tracer:
 
     # ------------------------------------------------------------------ locating
     def locate(self, a, b, kind):
-        """Zero of test function ``kind`` between consecutive points a, b: Illinois
-        (regula falsi) with bisection safeguard on the arclength sigma from a along a's
-        tangent, the corrector run at every trial. Returns (OrbitPoint or None, info)."""
+        """Zero of test function ``kind`` between consecutive points a, b:
+        :func:`geardyn.engine.locate.root` (Illinois, safeguarded) on the arclength sigma
+        from a along a's tangent, the corrector run at every trial. Returns (OrbitPoint or
+        None, info)."""
         o = self.o
         ta = a.tangent
         sb = float(ta @ (b.z - a.z))
@@ -911,46 +914,13 @@ class _Tracer:
             cache[sig] = q
             return q
 
-        lo_s, hi_s = 0.0, sb
-        flo, fhi = a.tests[kind], b.tests[kind]
-        side = 0
-        n_trials = 0
-        width_hist = [abs(hi_s - lo_s)]
-        reason = ""
-        while self.ls * abs(hi_s - lo_s) > o.locate_tol and n_trials < o.locate_max_iter:
-            c = hi_s - fhi * (hi_s - lo_s) / (fhi - flo) if fhi != flo else 0.5 * (lo_s + hi_s)
-            w = hi_s - lo_s
-            if (not np.isfinite(c) or not min(lo_s, hi_s) < c < max(lo_s, hi_s)
-                    or (len(width_hist) >= 3 and abs(w) > 0.5 * width_hist[-3])):
-                c = 0.5 * (lo_s + hi_s)
-            # keep trials off the bracket ends (noise, duplicates)
-            eps = 1e-3 * abs(w)
-            c = min(max(c, min(lo_s, hi_s) + eps), max(lo_s, hi_s) - eps)
-            q = trial(c)
-            n_trials += 1
-            if q is None:
-                c = 0.5 * (lo_s + hi_s)
-                q = trial(c)
-                n_trials += 1
-                if q is None:
-                    reason = "corrector failed inside the bracket"
-                    break
-            fc = q.tests[kind]
-            if fc == 0.0:
-                lo_s = hi_s = c
-                flo = fhi = 0.0
-                break
-            if np.sign(fc) == np.sign(fhi):
-                hi_s, fhi = c, fc
-                if side == -1:
-                    flo *= 0.5
-                side = -1
-            else:
-                lo_s, flo = c, fc
-                if side == +1:
-                    fhi *= 0.5
-                side = +1
-            width_hist.append(abs(hi_s - lo_s))
+        def value(sig):
+            q = trial(sig)
+            return None if q is None else q.tests[kind]
+        br = locate.root(value, 0.0, sb, a.tests[kind], b.tests[kind], o.locate_tol,
+                         o.locate_max_iter, scale=self.ls)
+        lo_s, hi_s, n_trials = br.lo, br.hi, br.evaluations
+        reason = "corrector failed inside the bracket" if br.failed else ""
         bound = self.ls * abs(hi_s - lo_s)
         ends = [trial(lo_s), trial(hi_s)]
         if ends[0] is None or ends[1] is None:

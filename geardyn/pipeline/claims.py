@@ -50,6 +50,8 @@ import numpy as np
 import pandas as pd
 
 from ..driveline.diagrams import describe_thresholds
+from ..driveline.results import Joined, Response
+from ..engine.result import Result, frame
 from . import files
 
 CLAIMS_FILE = Path(__file__).with_name("data") / "claims.csv"
@@ -257,17 +259,19 @@ class ClaimRecorder:
 WALL_TIME_COLUMNS = ("seconds", "shooting_seconds")
 
 
-def without_wall_times(df: pd.DataFrame) -> pd.DataFrame:
-    """``df`` without the wall-time columns of uncached computations (NS rows:
-    ``seconds``, ``shooting_seconds``): they change from one execution to the next while
-    the results do not, so they stay out of the tracked outputs (attrs kept)."""
-    out = df.drop(columns=[c for c in WALL_TIME_COLUMNS if c in df.columns])
-    out.attrs.update(df.attrs)
-    return out
+def without_wall_times(df):
+    """``df`` (a table or a result, returned as the same kind) without the wall-time
+    columns of uncached computations (NS rows: ``seconds``, ``shooting_seconds``): they
+    change from one execution to the next while the results do not, so they stay out of
+    the tracked outputs."""
+    t = frame(df)
+    t = t.drop(columns=[c for c in WALL_TIME_COLUMNS if c in t.columns])
+    return df.replace(table=t) if isinstance(df, Result) else t
 
 
 def dataframe_markdown(df: pd.DataFrame, floatfmt: str = ".4g") -> str:
-    """A DataFrame as a markdown table (no extra dependency)."""
+    """A DataFrame (or a result's rows) as a markdown table (no extra dependency)."""
+    df = frame(df)
     def cell(v):
         if isinstance(v, (float, np.floating)):
             return "—" if not math.isfinite(v) else format(float(v), floatfmt)
@@ -317,31 +321,33 @@ def _stable(df):
 
 def worst_regime(df: pd.DataFrame, stable_only: bool = True):
     """The most severe impact regime among (stable) rows, or None if there are none."""
+    df = frame(df)
     d = _stable(df) if stable_only else df
     if d.empty:
         return None
     return max(d["regime"], key=lambda r: REGIME_RANK[r])
 
 
-def join_traces(up: pd.DataFrame, down: pd.DataFrame | None = None,
-                x: str = "wbar") -> pd.DataFrame:
+def join_traces(up: Response, down: Response | None = None, x: str = "wbar") -> Joined:
     """The solutions of one response traced from both ends of its range, as one table.
 
-    ``up`` is a :func:`geardyn.hbm_response` table traced from the start of the range,
+    ``up`` is a :func:`geardyn.hbm_response` result traced from the start of the range,
     ``down`` (optional) one traced back from its end, used when ``up`` did not get there
     (it stopped, or turned back out of the range). Rows keep their branch order within
     each trace; column ``piece`` (0 = up, 1 = down) tells the traces apart, so that
     plots and the located read-outs (:mod:`geardyn.driveline.located`) never join points
     of different traces.
 
-    ``attrs``: ``completed`` (one trace covered the whole range, which is what a claim
-    on the whole response needs), ``covered`` (the traces together reach every
-    ``x`` of the range, possibly missing solutions between their stopping points),
-    ``gaps`` (x intervals no trace reached), ``stop_reason`` (both traces' reasons),
-    ``seconds`` (sum), ``branch`` (of ``up``) and ``branches`` (both).
+    Returns a :class:`~geardyn.driveline.results.Joined`: ``completed`` (one trace
+    covered the whole range, which is what a claim on the whole response needs),
+    ``covered`` (the traces together reach every ``x`` of the range, possibly missing
+    solutions between their stopping points), ``gaps`` (x intervals no trace reached),
+    ``stop_reason`` (both traces' reasons), ``seconds`` (sum), ``branch`` (of ``up``) and
+    ``branches`` (both).
     """
     pieces = [up] + ([down] if down is not None else [])
-    out = pd.concat([d.assign(piece=k) for k, d in enumerate(pieces)], ignore_index=True)
+    out = pd.concat([d.table.assign(piece=k) for k, d in enumerate(pieces)],
+                    ignore_index=True)
     lo = min(float(up[x].iloc[0]) if len(up) else np.inf,
              float(down[x].iloc[0]) if down is not None and len(down) else np.inf)
     hi = max(float(up[x].iloc[0]) if len(up) else -np.inf,
@@ -353,27 +359,24 @@ def join_traces(up: pd.DataFrame, down: pd.DataFrame | None = None,
             gaps.append((cur, a))
         cur = max(cur, b)
     if down is None:
-        settings = up.attrs.get("settings", {})
-        end = settings.get("wbar_end")
+        end = up.settings.get("wbar_end")
         if end is not None:
             lo, hi = min(lo, end), max(hi, end)
     if cur < hi - 1e-12:
         gaps.append((cur, hi))
-    completed = any(bool(d.attrs.get("completed")) for d in pieces)
-    out.attrs = {
-        "completed": completed, "covered": completed or not gaps, "gaps": gaps,
-        "stop_reason": "; ".join(f"{name}: {d.attrs.get('stop_reason', '')}"
-                                 for name, d in zip(("traced up", "traced down"), pieces)),
-        "seconds": float(sum(d.attrs.get("seconds", 0.0) for d in pieces)),
-        "branch": up.attrs.get("branch"), "branches": [d.attrs.get("branch") for d in pieces],
-        "settings": up.attrs.get("settings", {}),
-    }
-    return out
+    completed = any(bool(d.completed) for d in pieces)
+    return Joined(
+        out, completed=completed, covered=completed or not gaps, gaps=gaps,
+        stop_reason="; ".join(f"{name}: {d.stop_reason}"
+                              for name, d in zip(("traced up", "traced down"), pieces)),
+        seconds=float(sum(d.seconds for d in pieces)), branch=up.branch,
+        branches=[d.branch for d in pieces], settings=up.settings, stability=up.stability)
 
 
 def detect_jumps(df: pd.DataFrame, x: str = "wbar", fraction: float = 0.2) -> list[dict]:
     """Jumps of a sampled sweep without a jump flag (e.g. NS): steps of d4_max between
     consecutive points larger than ``fraction`` of the d4_max range, in sweep order."""
+    df = frame(df)
     xs, y = df[x].to_numpy(float), df["d4_max"].to_numpy(float)
     if len(y) < 2:
         return []
@@ -394,6 +397,7 @@ def sweep_difference(ns: pd.DataFrame, hbm: pd.DataFrame, exclude=(), window: fl
     out; with ``converged_only`` also the NS points that never became periodic, whose
     statistics are those of their last periods). Returns (difference mm, number of
     points compared)."""
+    ns, hbm = frame(ns), frame(hbm)
     h = hbm.sort_values(x)
     hx = h[x].to_numpy(float)
     keep = np.ones(len(ns), bool)

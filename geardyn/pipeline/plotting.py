@@ -42,6 +42,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.lines import Line2D
 
+from ..engine.result import Result, frame
 from . import files
 
 PANELS = (("d4_max", r"(a) $\delta_4(t)_{(\max)}$ (mm)"),
@@ -131,12 +132,10 @@ def _runs(mask):
 def stacked(traces) -> pd.DataFrame:
     """Several traces as one table for :meth:`PaperFigure.line`, numbered in column ``piece``
     (drawn trace by trace, and branch by branch where a trace holds several: the ``branch``
-    column of :func:`geardyn.orbit_response`). Their ``attrs`` are dropped: pandas compares
-    the attrs of the tables it joins, and traces carry different ones."""
+    column of :func:`geardyn.orbit_response`), results or tables."""
     parts, n = [], 0
     for t in traces:
-        t = t.copy()
-        t.attrs = {}
+        t = frame(t).copy()
         if "branch" in t.columns and len(t):
             b = t["branch"].to_numpy(int)
             new = np.r_[True, b[1:] != b[:-1]]
@@ -224,6 +223,7 @@ class PaperFigure:
         ``coincides`` (the label of a series drawn before) the legend says so and the
         curve is drawn with sparse open markers on top.
         """
+        df = frame(df)
         if stability not in ("Hill", "Floquet"):
             raise ValueError(f"stability: must be 'Hill' or 'Floquet', got {stability!r}")
         if color is None:
@@ -272,6 +272,7 @@ class PaperFigure:
 
         Points whose ``motion`` is not "periodic" keep the marker of the series, filled in
         the colour of their kind (:data:`MOTION_COLORS`), each kind with its own legend key."""
+        df = frame(df)
         open_marker = marker in ("o", "s", "^", "D")
         kw = dict(ls="none", marker=marker, ms=size, color=color, mew=0.9)
         if open_marker:
@@ -297,8 +298,9 @@ class PaperFigure:
                     label: str = "", size: float = 3.0):
         """Bifurcation diagram: "●" stable, red "+" unstable (Figs. 11-15); rows with
         ``orbit == False`` marked by :func:`mark_not_orbit` as on every HBM curve."""
+        by = str(df.stability if isinstance(df, Result) else "hill").capitalize()
+        df = frame(df)
         st = df[stable].to_numpy(bool)
-        by = str(df.attrs.get("stability", "hill")).capitalize()
         pre = f"{label}: " if label else "HBM "
         styles = ((st, dict(ls="none", marker="o", ms=size, color="black"), ZORDER["hbm"],
                    f"{pre}stable value ({by})"),

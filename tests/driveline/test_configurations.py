@@ -27,8 +27,8 @@ def test_response_completes_with_defaults(name, kw):
     kw = dict(kw)
     p = geardyn.paper_parameters(case=kw.pop("case", "IV"), zeta=kw.pop("zeta", 0.013), **kw)
     df = geardyn.hbm_response(p, 0.80, 1.05, nmax=6, eta=2, stability=False)
-    assert df.attrs["completed"], (name, df.attrs["stop_reason"])
-    br = df.attrs["branch"]
+    assert df.completed, (name, df.stop_reason)
+    br = df.branch
     assert br.lam[0] == 0.80 and abs(br.lam[-1] - 1.05) < 1e-12
 
 
@@ -36,7 +36,7 @@ def test_response_completes_with_defaults(name, kw):
 def test_fig05_harmonic_sets_complete(nmax, eta):
     p = geardyn.paper_parameters(zeta=0.013)
     df = geardyn.hbm_response(p, 0.80, 1.05, nmax=nmax, eta=eta, stability=False)
-    assert df.attrs["completed"], df.attrs["stop_reason"]
+    assert df.completed, df.stop_reason
 
 
 def test_rewind_rescues_a_branch_that_stops_at_ds_min():
@@ -47,11 +47,11 @@ def test_rewind_rescues_a_branch_that_stops_at_ds_min():
     with pytest.warns(UserWarning, match=r"^hbm_response: .* step size below ds_min"):
         stuck = geardyn.hbm_response(p, 0.80, 1.05, nmax=6, eta=2, nt=512, stability=False,
                                      max_rewinds=0)
-    assert not stuck.attrs["completed"] and "ds_min" in stuck.attrs["stop_reason"]
-    lam_stuck = stuck.attrs["branch"].lam[-1]
+    assert not stuck.completed and "ds_min" in stuck.stop_reason
+    lam_stuck = stuck.branch.lam[-1]
     done = geardyn.hbm_response(p, 0.80, 1.05, nmax=6, eta=2, nt=512, stability=False)
-    br = done.attrs["branch"]
-    assert done.attrs["completed"], done.attrs["stop_reason"]
+    br = done.branch
+    assert done.completed, done.stop_reason
     assert br.rewinds and all(abs(lam - lam_stuck) < 1e-3 for _, lam, _ in br.rewinds)
 
 
@@ -61,6 +61,6 @@ def test_forcing_homotopy_finds_a_start_newton_does_not():
     0.80 completes."""
     p = geardyn.paper_parameters(case="III", zeta=0.013)
     df = geardyn.hbm_response(p, 1.05, 0.80, nmax=6, eta=2, stability=False)
-    br = df.attrs["branch"]
+    br = df.branch
     assert br.start == "forcing homotopy"
-    assert df.attrs["completed"], df.attrs["stop_reason"]
+    assert df.completed, df.stop_reason

@@ -10,7 +10,6 @@ import math
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 
 import geardyn
@@ -258,12 +257,12 @@ def test_user_driveline_frequency_response(user, response):
     to 1.053, with four folds, measured on this driveline), every point checked by the return check; a slow
     sweep up and down jumps."""
     df = response
-    assert df.attrs["completed"] and len(df) > 50
+    assert df.completed and len(df) > 50
     assert (df["regime"] != "none").any() and df["fold"].any()
-    assert df["orbit"].mean() > 0.5 and {"rattle_power", "return_residual"} <= set(df)
+    assert df["orbit"].mean() > 0.5 and {"rattle_power", "return_residual"} <= set(df.columns)
     up = geardyn.hbm_sweep(user, 0.8, 1.2, "up", response=response)
     assert np.all(np.diff(up["wbar"]) > 0) and 0.96 < up["wbar"].iloc[-1] < 0.973
-    assert "loses stability" in up.attrs["sweep_end"]
+    assert "loses stability" in up.sweep_end
     down = geardyn.hbm_sweep(user, 0.8, 1.2, "down")
     assert np.all(np.diff(down["wbar"]) < 0) and down["stable"].all()
     assert down["wbar"].iloc[-1] < 1.05
@@ -275,7 +274,7 @@ def test_user_driveline_time_integration_agrees_with_hbm(user, response):
     physical angles satisfy D theta = q and the gauge r^T M theta = 0."""
     w = 1.15
     ns = geardyn.simulate_sweep(user, [w], progress=False, tol=1e-10)
-    row = ns.iloc[0]
+    row = ns.to_frame().iloc[0]
     i = int(np.argmin(np.abs(response["wbar"] - w)))
     hb = geardyn.hbm_response(user, w, w + 1e-3, verify=False, measures=False)
     rng = hb["d4_max"].iloc[0] - hb["d4_min"].iloc[0]
@@ -297,7 +296,7 @@ def test_user_driveline_bifurcation_and_thresholds(user):
     from geardyn.driveline.diagrams import hbm_solutions_at
     df = geardyn.bifurcation(user, "engine.amplitude", 0.5, 2.0, wbar=1.1,
                              freq_range=(0.8, 1.2))
-    assert df.attrs["complete"] and df.attrs["parameter"] == "engine.amplitude"
+    assert df.completed and df.parameter == "engine.amplitude"
     np.testing.assert_allclose(df["value"], 10.0 * df["ratio"], rtol=1e-12)
     (sol,) = hbm_solutions_at(df, 1.0, user)
     hb = geardyn.hbm_response(user, 1.1, 1.101, verify=False, measures=False)
@@ -320,10 +319,11 @@ def test_user_driveline_rattle_map(user, response, inproc):
     assert ds.attrs["parameter"] == "engine.amplitude" and ds.attrs["nominal"] == 10.0
     assert ds.attrs["b"] == 1e-4
     cell = ds.sel(ratio=1.0, wbar=1.2)
-    at = response.iloc[int(np.argmin(np.abs(response["wbar"] - 1.2)))]
+    at = response.to_frame().iloc[int(np.argmin(np.abs(response["wbar"] - 1.2)))]
     assert at["wbar"] == pytest.approx(1.2, abs=1e-12)
     assert float(cell["d4_max"].max()) == pytest.approx(at["d4_max"], abs=1e-9)
-    near = response[(response["wbar"] - 1.0).abs() < 2e-3]
+    rows = response.to_frame()
+    near = rows[(rows["wbar"] - 1.0).abs() < 2e-3]
     assert not near["stable"].any() and float(ds["n_stable"].sel(ratio=1.0, wbar=1.0)) == 0
     auto = geardyn.rattle_map(user, method="auto", **kw)
     assert auto["cell_method"].sel(ratio=1.0, wbar=1.0).item() == "ns"
@@ -338,8 +338,8 @@ def test_user_driveline_true_orbits(user, response):
     assert len(df) >= 2 and df["stable"].all()
     hb = geardyn.hbm_response(user, 1.15, 1.151, verify=False, measures=False)
     rng = hb["d4_max"].iloc[0] - hb["d4_min"].iloc[0]
-    first = df.iloc[int(np.argmin(np.abs(df["wbar"] - 1.15)))]
+    first = df.to_frame().iloc[int(np.argmin(np.abs(df["wbar"] - 1.15)))]
     assert abs(first["wbar"] - 1.15) < 1e-12
     assert abs(first["d4_max"] - hb["d4_max"].iloc[0]) < 1e-3 * rng
     ob = geardyn.orbit_bifurcation(user, "wheel.J", 0.9, 1.1, wbar=1.15)
-    assert len(ob) >= 2 and isinstance(ob, pd.DataFrame)
+    assert len(ob) >= 2 and isinstance(ob, geardyn.Orbits)

@@ -12,6 +12,7 @@ import pytest
 import geardyn
 from geardyn.driveline import diagrams as B
 from geardyn.driveline.measures import classify_regime
+from geardyn.driveline.results import CrossCheck, Diagram
 from geardyn.engine.curves import count_solutions
 
 
@@ -21,8 +22,8 @@ def _table(rows, b=1e-4, parameter="T_Du", rng=(0.5, 2.0), folds=()):
     df["d4_max"] = 0.052
     df["d4_mean"] = 0.051
     df["regime"] = [classify_regime(v * 1e-3, b) for v in df["d4_min"]]
-    df.attrs.update(b=b, parameter=parameter, ratio_range=rng, folds=list(folds), complete=True)
-    return df
+    return Diagram(table=df, b=b, parameter=parameter, ratio_range=rng, folds=list(folds),
+                   completed=True)
 
 
 def test_thresholds_from_a_known_polyline():
@@ -54,6 +55,13 @@ def test_thresholds_from_a_known_polyline():
     assert claims.with_paper(th)["single_solution"]["paper"] == "never"
     with pytest.raises(ValueError, match="side"):
         B.thresholds(_table(s), side="left")
+    # a diagram without its backlash cannot say what impacts: refused, naming df
+    with pytest.raises(ValueError, match=r"^df: the diagram's backlash b"):
+        B.thresholds(_table(s, b=float("nan")), "above")
+    # without its requested range, the range of its rows (the same thresholds here)
+    th = B.thresholds(_table(s, rng=(float("nan"), float("nan"))), "above")
+    assert th["single_solution"]["ratio"] == pytest.approx(1.2)
+    assert th["ratio_range"] == (0.5, 2.0)
 
 
 def test_bad_inputs_name_the_argument():
@@ -85,20 +93,20 @@ def tdu():
 
 
 def test_driveline_diagram_complete_and_continuous(tdu):
-    a = tdu.attrs
-    assert a["complete"], a["stop_reasons"]
-    nominal = [s for s in a["starts"] if s["ratio"] == 1.0]
+    a = tdu
+    assert a.completed, a.stop_reasons
+    nominal = [s for s in a.starts if s["ratio"] == 1.0]
     assert len(nominal) == 3                      # low (stable), middle (unstable), high
     assert [s["stable"] for s in nominal] == [True, False, True]
-    assert {s["ratio"] for s in a["starts"]} == {0.9, 1.0, 1.1}     # plus the range ends
+    assert {s["ratio"] for s in a.starts} == {0.9, 1.0, 1.1}     # plus the range ends
     p = geardyn.paper_parameters()
     xs = B.system_of_ratio(p, "T_Du")(1.0).x_scale
-    X = a["harmonics"]
+    X = a.harmonics
     assert X.shape == (len(tdu), 13, 5)
-    for _, g_ in tdu.groupby("branch"):
+    for _, g_ in tdu.to_frame().groupby("branch"):
         assert g_["ratio"].min() == pytest.approx(0.9) and g_["ratio"].max() == pytest.approx(1.1)
         i = g_.index.to_numpy()
-        Z = np.column_stack([(X[i] / xs).reshape(len(i), -1), g_["ratio"] / a["lam_scale"]])
+        Z = np.column_stack([(X[i] / xs).reshape(len(i), -1), g_["ratio"] / a.lam_scale])
         steps = np.linalg.norm(np.diff(Z, axis=0), axis=1)
         assert steps.max() < 0.55                 # ds_max = 0.5 in the tracer's scaling
     assert np.isfinite(tdu[["d4_max", "d4_mean", "d4_min"]].to_numpy()).all()
@@ -112,18 +120,18 @@ def test_diagram_impact_columns(tdu):
     from geardyn.driveline import impacts as im
     for c in im.COLUMNS:
         assert c in tdu.columns
-    none = tdu.regime == "none"
+    none = tdu["regime"] == "none"
     assert none.any() and (~none).any()
-    assert (tdu.impacts_drive[none] == 0).all() and (tdu.impact_energy[none] == 0).all()
-    assert (tdu.impacts_drive[~none] >= 1).all() and (tdu.impact_energy[~none] > 0).all()
-    assert tdu.energy_residual.abs().max() < 1e-5
+    assert (tdu["impacts_drive"][none] == 0).all() and (tdu["impact_energy"][none] == 0).all()
+    assert (tdu["impacts_drive"][~none] >= 1).all() and (tdu["impact_energy"][~none] > 0).all()
+    assert tdu["energy_residual"].abs().max() < 1e-5
     p = geardyn.paper_parameters()
     i = int(np.flatnonzero(~none.to_numpy())[0])
-    r = tdu.ratio.iloc[i]
+    r = tdu["ratio"].iloc[i]
     dl = geardyn.Driveline(p.replace(T_Du=r * p.T_Du))
     from geardyn.engine import hbm
     one = im.full_layout_measures(dl.system(), hbm.HarmonicBasis(NMAX, 2),
-                                  tdu.attrs["harmonics"][i], 0.9 * dl.omega_n, p.b)
+                                  tdu.harmonics[i], 0.9 * dl.omega_n, p.b)
     for c in im.COLUMNS:
         assert one[c] == pytest.approx(tdu[c].iloc[i], rel=1e-12, abs=1e-300), c
 
@@ -145,28 +153,29 @@ def test_driveline_solutions_match_direct_hbm(tdu, ratio):
     lin = B.solutions_at(tdu, ratio)
     assert len(lin) == 3
     for s in lin:
-        seg = tdu.loc[[s["row"], s["row"] + 1], "d4_min"]
+        seg = tdu.to_frame().loc[[s["row"], s["row"] + 1], "d4_min"]
         assert seg.min() <= s["d4_min"] <= seg.max()
 
 
 def test_cross_check_low_branch_lands(tdu):
     """NS from the low-branch state at ratio 1.05 settles on the low HBM solution."""
     cc = B.cross_check(tdu, ratios=[1.05])
+    assert isinstance(cc, CrossCheck) and cc.parameter == "T_Du" and cc.wbar == 0.9
     assert list(cc["start"]) == ["low", "high"]
-    low = cc.iloc[0]
+    low = cc.to_frame().iloc[0]
     assert low["converged"] and low["landed"] == low["expected"] == "low"
     # HBM truncation (harmonics up to 3 w) against NS: far below the gap to the other solution
     assert low["deviation_mm"] < 0.05 * low["separation_mm"]
-    high = cc.iloc[1]
+    high = cc.to_frame().iloc[1]
     # a motion that did not settle is never reported as landed
     assert pd.isna(high["landed"]) or high["converged"]
 
 
 def test_ns_impact_scan_brackets_the_ns_threshold(tdu):
     scan = B.ns_impact_scan(tdu, "above", ratios=[1.02, 1.1])
-    assert list(scan["ratio"]) == [1.02, 1.1] and scan.attrs["side"] == "above"
+    assert list(scan["ratio"]) == [1.02, 1.1] and scan.side == "above"
     imp = list(scan["ns_regime"] != "none")
-    lo, hi = scan.attrs["bracket"]
+    lo, hi = scan.bracket
     if not any(imp):
         assert (lo, hi) == (None, 1.02)
     elif imp[-1]:
@@ -174,20 +183,20 @@ def test_ns_impact_scan_brackets_the_ns_threshold(tdu):
     else:
         assert (lo, hi) == (1.02, 1.1)
     # regime and numbers are those of the NS run (d4_min against b/2 - 0.1 um)
-    for _, row in scan.iterrows():
+    for _, row in scan.to_frame().iterrows():
         assert row["ns_regime"] == classify_regime(row["ns_d4_min"] * 1e-3, 1e-4)
     # coexisting: the low and the high start's runs (the same cross-check) ended on
     # different motions; the single-solution bracket follows those flags
-    cc = B.cross_check(tdu, ratios=[1.02, 1.1])
-    for r, row in zip(scan["ratio"], scan.itertuples()):
+    cc = B.cross_check(tdu, ratios=[1.02, 1.1]).to_frame()
+    for r, row in zip(scan["ratio"], scan.to_frame().itertuples()):
         low = cc[(cc.ratio == r) & (cc.start == "low")].iloc[0]
         high = cc[(cc.ratio == r) & (cc.start == "high")].iloc[0]
         assert row.coexisting == (not B.same_motion(low, high))
     flags = list(scan["coexisting"])
-    one = scan.attrs["single_bracket"]
+    one = scan.single_bracket
     if not any(flags):                     # then NS decides at the nominal ratio itself
-        nominal = scan.attrs["coexisting_nominal"]
-        c1 = B.cross_check(tdu, ratios=[1.0])
+        nominal = scan.coexisting_nominal
+        c1 = B.cross_check(tdu, ratios=[1.0]).to_frame()
         assert nominal == (not B.same_motion(c1[c1.start == "low"].iloc[0],
                                              c1[c1.start == "high"].iloc[0]))
         assert one == ((1.0, 1.02) if nominal else (None, 1.02))
@@ -239,7 +248,8 @@ def test_locate_ns_threshold_bisects_to_the_switch(monkeypatch, condition):
         rattle, rest = (0.056, 0.034, -0.054), (0.0512, 0.0507, 0.0503)
         high = _ns_row(rattle if rattles else rest, not rattles, "double" if rattles else "none")
         low = _ns_row(rest) if two else dict(high)
-        return pd.DataFrame([{"ratio": r, "start": "low", **low}, {"ratio": r, "start": "high", **high}])
+        return CrossCheck(pd.DataFrame([{"ratio": r, "start": "low", **low},
+                                        {"ratio": r, "start": "high", **high}]))
     monkeypatch.setattr(B, "cross_check", fake)
     at = {"no_impact": 1.2345, "single_solution": 1.1789}[condition]
     loc = B.locate_ns_threshold(None, (1.1, 1.3), xtol=1e-4, condition=condition)
@@ -258,9 +268,8 @@ def _s_curve(n=201, fold=True):
     df = pd.DataFrame({"ratio": ratio, "d4_max": 0.05 + t, "d4_mean": 0.05 + t / 2,
                        "d4_min": d4_min, "stable": True, "branch": 0,
                        "regime": np.where(t < 0.7, "double", "none")})
-    df.attrs.update(b=1e-4, parameter="T_Du", ratio_range=(ratio.min(), ratio.max()),
-                    folds=[], complete=True)
-    return df
+    return Diagram(table=df, b=1e-4, parameter="T_Du",
+                   ratio_range=(ratio.min(), ratio.max()), folds=[], completed=True)
 
 
 def test_thresholds_on_a_folded_branch():
@@ -268,7 +277,7 @@ def test_thresholds_on_a_folded_branch():
     helpers now): the same values from the diagram-aware thresholds."""
     df = _s_curve()
     t = np.linspace(0, 1, 201)
-    r = df.ratio.to_numpy()
+    r = df["ratio"].to_numpy()
     lo_fold, hi_fold = r[t < 0.5].max(), r[t > 0.5].min()   # the multivalued ratio interval
     assert B.thresholds(df, "above")["single_solution"]["measured"] == \
         pytest.approx(lo_fold, abs=0.02)

@@ -171,6 +171,7 @@ def test_regimes_and_impact_counts_agree(nominal):
     unless its min delta_4 stays above -b/2 (a coast graze within REGIME_TOL: classified
     double, no contact)."""
     p, df = nominal
+    df = df.to_frame()
     b_mm = p.b * 1e3
     counts = df["regime"].value_counts()
     assert counts["none"] > 20 and counts["single"] > 20 and counts["double"] > 20
@@ -194,6 +195,7 @@ def test_hbm_energy_balance_closes(nominal):
     """Input = modal damping + clutch hysteresis (+ the elastic meshes, ~0) at every HBM
     point, to the AFT quadrature (the Galerkin balance, geardyn.engine.energy)."""
     _, df = nominal
+    df = df.to_frame()
     assert (df.energy_input > 0).all() and (df.dissipated_clutch > 0).all()
     assert df.energy_residual.abs().max() < 1e-5
     assert (df.dissipated_mesh.abs() < 1e-6 * df.energy_input).all()
@@ -232,7 +234,7 @@ def test_hbm_against_ns_at_periodic_points():
     full6, b12 = hbm.HarmonicBasis(6, 2), hbm.HarmonicBasis(12, 1)
     keys = ("energy_input", "dissipated_damping", "dissipated_clutch")
     compared = 0
-    for k, row in ns.iterrows():
+    for k, row in ns.to_frame().iterrows():
         assert row.motion == "periodic" and abs(row.energy_residual) < 1e-6
         dev = np.max(np.abs(np.stack([hb[c][k] for c in ("d4_max", "d4_mean", "d4_min")])
                             - np.array([[row.d4_max], [row.d4_mean], [row.d4_min]])), axis=0)

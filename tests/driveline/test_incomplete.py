@@ -52,28 +52,28 @@ def the_warning(rec):
 # ---------------------------------------------------------------------------- HBM
 def test_hbm_response_that_stops_early_warns():
     df, rec = user_warnings(lambda: geardyn.hbm_response(B1E2, 0.8, 1.05, **TRACE_ONLY))
-    lam = np.asarray(df.attrs["branch"].lam, float)
-    assert not df.attrs["completed"]
+    lam = np.asarray(df.branch.lam, float)
+    assert not df.completed
     assert 0.91 < lam.max() < 0.93 and 0.79 < lam[-1] < 0.80      # the issue's numbers
     msg = the_warning(rec)
     assert msg.startswith("hbm_response: ")
     assert f"reached w_bar = {lam.max():.5g} of the requested 0.8 -> 1.05" in msg
     assert f"ended at w_bar = {lam[-1]:.5g}" in msg
-    assert df.attrs["stop_reason"] in msg and "warn=False" in msg
+    assert df.stop_reason in msg and "warn=False" in msg
 
 
 def test_hbm_response_warn_false_is_silent_and_the_same():
     quiet = silent(lambda: geardyn.hbm_response(B1E2, 0.8, 1.05, warn=False, **TRACE_ONLY))
     loud, rec = user_warnings(lambda: geardyn.hbm_response(B1E2, 0.8, 1.05, **TRACE_ONLY))
-    assert len(rec) == 1 and not quiet.attrs["completed"]
-    assert quiet.attrs["stop_reason"] == loud.attrs["stop_reason"]
+    assert len(rec) == 1 and not quiet.completed
+    assert quiet.stop_reason == loud.stop_reason
     assert np.array_equal(quiet["wbar"].to_numpy(), loud["wbar"].to_numpy())
     assert np.array_equal(quiet["d4_max"].to_numpy(), loud["d4_max"].to_numpy())
 
 
 def test_complete_hbm_response_is_silent():
     df = silent(lambda: geardyn.hbm_response(P, 0.8, 0.85, nmax=3, eta=1, **TRACE_ONLY))
-    assert df.attrs["completed"]
+    assert df.completed
 
 
 def test_hbm_sweep_warns_once_for_its_branch():
@@ -81,13 +81,14 @@ def test_hbm_sweep_warns_once_for_its_branch():
     passed as ``response``: the sweep warns for the branch it reads as well."""
     sw, rec = user_warnings(lambda: geardyn.hbm_sweep(B1E2, 0.8, 1.05, "up", stability="hill",
                                                       verify=False, measures=False))
-    lam = np.asarray(sw.attrs["branch"].lam, float)
+    lam = np.asarray(sw.branch.lam, float)
     msg = the_warning(rec)
     assert msg.startswith("hbm_sweep: the HBM branch of the sweep reached "
                           f"w_bar = {lam.max():.5g} of the requested 0.8 -> 1.05")
-    assert sw.attrs["stop_reason"] in msg
+    assert sw.stop_reason in msg
     resp = geardyn.hbm_response(B1E2, 0.8, 1.05, warn=False, **TRACE_ONLY)
-    resp["stable"] = True        # a verdict is all the sweep needs; the trace is the same
+    # a verdict is all the sweep needs; the trace is the same
+    resp = resp.replace(table=resp.to_frame().assign(stable=True))
     _, rec = user_warnings(lambda: geardyn.hbm_sweep(B1E2, 0.8, 1.05, "up", response=resp))
     assert the_warning(rec).startswith("hbm_sweep: ")
     silent(lambda: geardyn.hbm_sweep(B1E2, 0.8, 1.05, "up", response=resp, warn=False))
@@ -97,11 +98,11 @@ def test_hbm_sweep_warns_once_for_its_branch():
 def test_bifurcation_cut_short_warns_naming_the_curve_ends():
     df, rec = user_warnings(lambda: geardyn.bifurcation(P, "T_Du", 0.9, 1.1,
                                                         **SHORT_DIAGRAM))
-    assert not df.attrs["complete"]
+    assert not df.completed
     msg = the_warning(rec)
     assert msg.startswith("bifurcation: the T_Du diagram at w_bar = 0.9 is incomplete over "
                           "the requested ratio 0.9 -> 1.1: ")
-    m = df.attrs["curves"][0]
+    m = df.curves[0]
     assert f"curve {m['curve']} towards 0.9 stopped at ratio = {m['ends'][0]:.5g}: " in msg
     assert f"curve {m['curve']} towards 1.1 stopped at ratio = {m['ends'][1]:.5g}: " in msg
     assert "max_points=3 reached" in msg
@@ -111,7 +112,7 @@ def test_bifurcation_cut_short_warns_naming_the_curve_ends():
 def test_complete_bifurcation_is_silent():
     df = silent(lambda: geardyn.bifurcation(P, "T_Du", 0.9, 1.1, nmax=2, eta=1,
                                             end_starts=False))
-    assert df.attrs["complete"]
+    assert df.completed
 
 
 def test_map_task_of_an_incomplete_diagram_does_not_warn():
@@ -127,9 +128,9 @@ def test_map_task_of_an_incomplete_diagram_does_not_warn():
 def test_orbit_response_cut_short_warns():
     df, rec = user_warnings(lambda: orbit_response(P, 0.9, 0.9001, y0=Y_DOUBLE, switch=False,
                                                    max_points=2))
-    assert not df.attrs["completed"]
+    assert not df.completed
     msg = the_warning(rec)
-    br = df.attrs["branches"][0]
+    br = df.branches[0]
     assert msg.startswith("orbit_response: 1 of 1 branches stopped inside the requested "
                           "w_bar 0.9 -> 0.9001: ")
     assert (f"branch 0 (period 1, w_bar {br['lam_first']:.5g} -> {br['lam_last']:.5g}): "
@@ -144,18 +145,18 @@ def test_orbit_response_without_a_start_warns():
     assert len(df) == 0
     assert the_warning(rec).startswith(
         "orbit_response: no orbit was traced over the requested w_bar 0.9 -> 0.91: "
-        + df.attrs["stop_reasons"][0])
+        + df.stop_reasons[0])
 
 
 def test_orbit_bifurcation_cut_short_warns_and_complete_is_silent():
     kw = dict(wbar=0.85, switch=False)
     df, rec = user_warnings(lambda: orbit_bifurcation(P, "k_C4", 1.0, 1.01, max_points=2,
                                                       **kw))
-    assert not df.attrs["completed"]
+    assert not df.completed
     assert the_warning(rec).startswith("orbit_bifurcation: 1 of 1 branches stopped inside "
                                        "the requested ratio 1 -> 1.01: branch 0")
     df = silent(lambda: orbit_bifurcation(P, "k_C4", 1.0, 1.01, **kw))
-    assert df.attrs["completed"]
+    assert df.completed
 
 
 # ----------------------------------------------------------------------- the flag

@@ -72,7 +72,7 @@ def test_located_values_do_not_depend_on_the_step(traces):
 
 def test_located_points_lie_on_the_branch(traces):
     up = traces[0.5][0]
-    br = up.attrs["branch"]
+    br = up.branch
     loc = Locator(br)
     i = len(br) // 2
     pt = loc.point(i, 0.37)
@@ -86,7 +86,7 @@ def test_located_points_lie_on_the_branch(traces):
 
 def test_located_fold_and_regime_boundary(traces):
     up = traces[0.5][0]
-    br = up.attrs["branch"]
+    br = up.branch
     f = next(i for i in range(1, len(br)) if LC._fold_between(br, i))
     lam_f, pt = LC.fold_location(br, f)
     # an extremum of w_bar: both neighbours of the located fold lie on the same side
@@ -126,7 +126,7 @@ def test_flat_resonance_peak_located_independent_of_the_step():
         df = geardyn.hbm_response(p, 0.80, 0.88, nmax=6, eta=2, ds_max=ds_max,
                                   stability="hill", verify=False)
         loc[ds_max] = LC.stable_extreme(df, "d4_max")
-        assert loc[ds_max][1] >= df.loc[df.stable, "d4_max"].max() - 1e-12
+        assert loc[ds_max][1] >= df.to_frame().loc[df["stable"], "d4_max"].max() - 1e-12
     assert 0.82 < loc[0.5][0] < 0.85
     assert loc[0.5][0] == pytest.approx(loc[0.25][0], abs=1e-7)
     assert loc[0.5][1] == pytest.approx(loc[0.25][1], abs=1e-10)

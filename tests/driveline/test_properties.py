@@ -183,8 +183,11 @@ def test_thresholds_inputs(df, side):
     with pytest.raises((ValueError, TypeError)) as exc:
         geardyn.thresholds(df, side)
     assert _names_it(str(exc.value), ("df", "side")), str(exc.value)
-    table = pd.DataFrame({"ratio": [0.9, 1.1], "d4_min": [0.1, 0.1]})
-    table.attrs.update(b=1e-4, parameter="T_Du")
+    rows = pd.DataFrame({"ratio": [0.9, 1.1], "d4_min": [0.1, 0.1]})
+    table = geardyn.Diagram(table=rows, b=1e-4, parameter="T_Du")
+    # the rows alone are no diagram: refused naming the argument
+    with pytest.raises(TypeError, match=r"^df: expected the result of geardyn.bifurcation"):
+        geardyn.thresholds(rows, "above")
     if not (isinstance(side, str) and side in ("above", "below")):
         with pytest.raises(ValueError, match="side"):
             geardyn.thresholds(table, side)

@@ -30,11 +30,12 @@ def down_response():
 
 
 def test_response_table_is_the_branch(up_response):
-    df = up_response
-    assert df.attrs["completed"], df.attrs["stop_reason"]
-    assert tuple(df.columns) == COLUMNS
-    br = df.attrs["branch"]
-    assert len(br) == len(df)
+    resp = up_response
+    assert resp.completed, resp.stop_reason
+    assert tuple(resp.columns) == COLUMNS
+    br = resp.branch
+    assert len(br) == len(resp)
+    df = resp.to_frame()
     assert df.wbar.iloc[0] == 0.8 and abs(df.wbar.iloc[-1] - 1.05) < 1e-15
     for i in range(0, len(df), 7):
         d4 = br.time(i, "d4", n_samples=1024) * 1e3    # mm
@@ -54,7 +55,7 @@ def test_response_table_is_the_branch(up_response):
 
 
 def fold_rows(df):
-    return [i for i in range(len(df)) if df.fold[i]]
+    return [i for i in range(len(df)) if df["fold"][i]]
 
 
 @pytest.mark.parametrize("direction", ["up", "down"])
@@ -62,7 +63,8 @@ def test_sweep_jumps_at_the_folds(direction, up_response, down_response):
     resp = up_response if direction == "up" else down_response
     sgn = 1.0 if direction == "up" else -1.0
     sw = hbm_sweep(P, 0.8, 1.05, direction=direction, response=resp)
-    assert sw.attrs["direction"] == direction
+    assert sw.direction == direction
+    sw, resp = sw.to_frame(), resp.to_frame()         # the rows
     w = sw.wbar.to_numpy()
     assert np.all(sgn * np.diff(w) > 0)                 # monotonic in the sweep direction
     assert sw.stable.all()                              # a sweep only follows stable points
@@ -93,13 +95,13 @@ def test_sweep_jumps_at_the_folds(direction, up_response, down_response):
 def test_up_and_down_sweeps_share_the_fold_frequencies(up_response, down_response):
     """The same branch traced both ways: the up-sweep jumps at the upper fold, the down
     sweep at the lower one, and the two fold frequencies agree between the traces."""
-    fu = sorted(up_response.wbar[fold_rows(up_response)])
-    fd = sorted(down_response.wbar[fold_rows(down_response)])
+    fu = sorted(up_response["wbar"][fold_rows(up_response)])
+    fd = sorted(down_response["wbar"][fold_rows(down_response)])
     assert np.allclose(fu, fd, rtol=0, atol=1e-4)
     up = hbm_sweep(P, 0.8, 1.05, "up", response=up_response)
     down = hbm_sweep(P, 0.8, 1.05, "down", response=down_response)
-    w_up = up.wbar[np.nonzero(up.jump.to_numpy())[0][0] - 1]
-    w_down = down.wbar[np.nonzero(down.jump.to_numpy())[0][0] - 1]
+    w_up = up["wbar"][np.nonzero(up["jump"].to_numpy())[0][0] - 1]
+    w_down = down["wbar"][np.nonzero(down["jump"].to_numpy())[0][0] - 1]
     assert abs(w_up - fu[1]) < 1e-4 and abs(w_down - fd[0]) < 1e-4
     assert w_down < w_up                               # a hysteresis loop
 
@@ -186,11 +188,11 @@ def test_bad_inputs():
 def test_verify_adds_the_return_residual():
     p = geardyn.paper_parameters(case="IV", zeta=0.013)
     df = geardyn.hbm_response(p, 0.80, 0.83, nmax=3, eta=2, verify=True)
-    assert "return_residual" in df.columns and df.attrs["settings"]["verify"]
+    assert "return_residual" in df.columns and df.settings["verify"]
     r = df["return_residual"].to_numpy()
     # far below resonance, no impact: the HBM points are orbits to the truncation level
     assert np.all(np.isfinite(r)) and r.max() < 2e-3
-    br = df.attrs["branch"]
+    br = df.branch
     assert r[len(r) // 2] == return_residual(br, len(r) // 2)
     assert "return_residual" not in geardyn.hbm_response(p, 0.80, 0.81, verify=False).columns
     default = geardyn.hbm_response(p, 0.80, 0.81)        # the check is on by default
@@ -207,6 +209,7 @@ def test_ns_impact_intervals_locate_the_switches_of_each_sweep(monkeypatch):
     at the first or last frequency; a motion without a regime is an error."""
     import pandas as pd
     from geardyn.driveline import response as R
+    from geardyn.driveline.results import TimeSweep
 
     def motion(w, state):
         hit = 0.9123 <= w <= 0.95 or (state[0] > 0.5 and 0.9011 <= w <= 0.95)
@@ -217,7 +220,7 @@ def test_ns_impact_intervals_locate_the_switches_of_each_sweep(monkeypatch):
         for w in (sorted(wbar) if direction == "up" else sorted(wbar)[::-1]):
             rows.append(motion(w, s))
             s = rows[-1]["state"]
-        return pd.DataFrame(rows)
+        return TimeSweep(pd.DataFrame(rows), final_state=list(s), direction=direction)
 
     monkeypatch.setattr(R, "steady_state", lambda params, w, x0=None, **o: motion(w, x0))
     monkeypatch.setattr(R, "simulate_sweep", sweep)
@@ -238,8 +241,11 @@ def test_ns_impact_intervals_locate_the_switches_of_each_sweep(monkeypatch):
     assert lo == 0.92 and abs(hi - 0.95) <= xtol / 2
     (lo, hi), = R.ns_impact_intervals(P, grid[grid <= 0.945], directions="up", xtol=xtol)["intervals"]
     assert abs(lo - 0.9123) <= xtol / 2 and hi == 0.94
-    monkeypatch.setattr(R, "simulate_sweep", lambda *a, **k: sweep(*a, **k).assign(
-        regime=lambda d: d.regime.where(d.wbar != 0.93, None)))
+    def no_regime_at_093(*a, **k):
+        sw = sweep(*a, **k)
+        return sw.replace(table=sw.to_frame().assign(
+            regime=lambda d: d.regime.where(d.wbar != 0.93, None)))
+    monkeypatch.setattr(R, "simulate_sweep", no_regime_at_093)
     with pytest.raises(ValueError, match=r"w_bar = 0.93 \(up-sweep\) has no impact regime"):
         R.ns_impact_intervals(P, grid, directions="up")
     for bad in ({"progress": True}, {"interval": 0.05}, {"tol": "x"}, {"tolerance": 1e-6}):

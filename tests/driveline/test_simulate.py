@@ -10,6 +10,7 @@ import geardyn
 from geardyn.engine import shooting as mo
 from geardyn.engine import rk
 from geardyn.driveline.response import harmonic_guess, simulate, simulate_sweep, steady_state
+from geardyn.driveline.results import TimeSweep
 from geardyn.engine.energy import energy_balance
 from geardyn.engine.starts import linear_start, static_equilibrium
 
@@ -124,22 +125,24 @@ def test_not_settled_is_flagged():
 
 def test_sweep_columns_continuation_and_determinism():
     grid = [0.85, 0.86]
-    df = simulate_sweep(P, grid, "up", progress=False)
+    sw = simulate_sweep(P, grid, "up", progress=False)
+    assert isinstance(sw, TimeSweep) and sw.direction == "up"
+    df = sw.to_frame()
     for c in ("wbar", "d4_max", "d4_mean", "d4_min", "regime", "periods", "converged",
               "seconds", "multiplicity", "state"):
         assert c in df.columns
     assert list(df.wbar) == grid and df.converged.all() and (df.regime == "none").all()
-    assert np.allclose(df.attrs["final_state"], df.state.iloc[-1])
+    assert np.allclose(sw.final_state, df.state.iloc[-1])
     assert np.vstack(df["state"].to_list()).shape == (2, 10)
     # same inputs, same numbers
-    df2 = simulate_sweep(P, grid, "up", progress=False)
+    df2 = simulate_sweep(P, grid, "up", progress=False).to_frame()
     num = ["d4_max", "d4_mean", "d4_min", "periods", "multiplicity", "steps"]
     pd.testing.assert_frame_equal(df[num], df2[num])
     # restarting from the final state at the same frequency: already steady
-    df3 = simulate_sweep(P, [0.86], "down", x0=df.attrs["final_state"], progress=False)
+    df3 = simulate_sweep(P, [0.86], "down", x0=sw.final_state, progress=False).to_frame()
     assert df3.converged.iloc[0] and df3.periods.iloc[0] <= 5
     assert abs(df3.d4_min.iloc[0] - df.d4_min.iloc[-1]) < 1e-5
-    # pd.concat of sweeps works (attrs hold no arrays)
+    # pd.concat of sweeps' rows works
     assert len(pd.concat([df, df3])) == 3
 
 
@@ -151,7 +154,7 @@ def test_coexisting_responses_at_0p9():
     many standard errors above zero), wandering near unstable orbits."""
     up = simulate_sweep(P, [0.88, 0.89, 0.90], "up", progress=False)
     down = simulate_sweep(P, [0.93, 0.915, 0.90], "down", progress=False)
-    u, d = up.iloc[-1], down.iloc[-1]
+    u, d = up.to_frame().iloc[-1], down.to_frame().iloc[-1]
     assert u.wbar == d.wbar == 0.9
     assert u.regime == "none" and u.converged and u.multiplicity == 1
     assert u.d4_min > 0.05 and u.d4_max < 0.0515                   # mm, on the drive flank
@@ -162,7 +165,7 @@ def test_coexisting_responses_at_0p9():
     assert d.motion == "chaotic" and d.lyapunov > 5 * d.lyapunov_stderr > 0
     # one excitation period is 1/(0.9 * 60.6 Hz): more than 0.2 e-foldings per period
     assert d.lyapunov * 2 * np.pi / (0.9 * S.omega_ref) > 0.2
-    assert down.regime.iloc[1] == "single" and down.converged.iloc[1]
+    assert down["regime"].iloc[1] == "single" and down["converged"].iloc[1]
 
 
 def test_harmonic_guess_of_linear_orbit():
@@ -212,7 +215,7 @@ def rattle_state():
     zeta = 0.013): a start on the chaotic rattle of the down-sweep."""
     df = geardyn.hbm_response(P, 0.95, 0.88, nmax=6, eta=2, stability="hill", verify=False,
                               measures=False)
-    br = df.attrs["branch"]
+    br = df.branch
     near = np.abs(df["wbar"].to_numpy() - 0.9)
     i = int(np.flatnonzero((df["regime"] == "double").to_numpy())[
         np.argmin(near[(df["regime"] == "double").to_numpy()])])
@@ -225,17 +228,17 @@ def test_chaotic_rattle_power_comes_with_its_interval(rattle_state):
     (0.5 %, capped at 400 periods) on the same motion, over more periods, lands inside the
     first one's (widened by its own); a periodic motion has a zero half-width."""
     a = simulate_sweep(P, [0.9], "down", x0=rattle_state, progress=False, interval=0.05)
-    r = a.iloc[0]
+    r = a.to_frame().iloc[0]
     assert r["motion"] == "chaotic" and r["regime"] == "double"
     assert r["ci_periods"] >= 100 and r["ci_periods"] % 10 == 0
     assert 0 < r["rattle_power_hw"] <= 0.05 * r["rattle_power"]
     assert r["impact_energy_hw"] > 0
     b = simulate_sweep(P, [0.9], "down", x0=rattle_state, progress=False, interval=0.005,
-                       max_interval_periods=400).iloc[0]
+                       max_interval_periods=400).to_frame().iloc[0]
     assert b["ci_periods"] > r["ci_periods"]
     assert b["rattle_power_hw"] < r["rattle_power_hw"]
     assert abs(b["rattle_power"] - r["rattle_power"]) <= r["rattle_power_hw"] + b["rattle_power_hw"]
-    quiet = simulate_sweep(P, [0.85], "up", progress=False, interval=0.05).iloc[0]
+    quiet = simulate_sweep(P, [0.85], "up", progress=False, interval=0.05).to_frame().iloc[0]
     assert quiet["motion"] == "periodic" and quiet["rattle_power_hw"] == 0.0
     with pytest.raises(ValueError, match="interval"):
         simulate_sweep(P, [0.9], progress=False, interval=-0.05)

@@ -27,7 +27,8 @@ Y_PERIOD2 = np.array([2.21183e-01, 1.25947e-02, -3.64193e-05, 6.37992e-05, -2.91
 
 
 def test_double_sided_period1_orbit_at_0p9():
-    df = orbit_response(P, 0.9, 0.9001, y0=Y_DOUBLE, switch=False)
+    res = orbit_response(P, 0.9, 0.9001, y0=Y_DOUBLE, switch=False)
+    df = res.to_frame()
     r = df.iloc[0]
     assert r.wbar == 0.9 and r.period == 1 and r.branch == 0
     assert r.d4_max == pytest.approx(0.0553, abs=5e-5)
@@ -38,7 +39,7 @@ def test_double_sided_period1_orbit_at_0p9():
     assert abs(mu0.imag) < 1e-12 and mu0.real == pytest.approx(-1.683, abs=1e-3)
     assert r.max_multiplier == pytest.approx(1.683, abs=1e-3)
     assert r.residual < 5e-9                       # an orbit of the equations
-    assert df.attrs["completed"] and df.wbar.iloc[-1] == 0.9001
+    assert res.completed and df.wbar.iloc[-1] == 0.9001
     # the shape figures overlay with hbm_response
     for c in ("wbar", "d4_max", "d4_mean", "d4_min", "regime", "stable", "max_multiplier",
               "multipliers", "period", "bifurcation", "branch"):
@@ -47,7 +48,7 @@ def test_double_sided_period1_orbit_at_0p9():
 
 def test_period2_orbit_at_0p9():
     df = orbit_response(P, 0.9, 0.90002, y0=Y_PERIOD2, period=2, switch=False)
-    r = df.iloc[0]
+    r = df.to_frame().iloc[0]
     assert r.period == 2 and r.regime == "double" and not r.stable
     assert r.multipliers[0].real == pytest.approx(-3.272, abs=2e-3)
     # a true period-2 orbit: the one-period return misses by far more than the tolerance
@@ -66,8 +67,9 @@ def pd_near_0p9014():
 
 
 def test_period_doubling_located_and_switched(pd_near_0p9014):
-    df = pd_near_0p9014
-    pds = [b for b in df.attrs["bifurcations"] if b["type"] == "pd" and b["period"] == 1]
+    res = pd_near_0p9014
+    df = res.to_frame()
+    pds = [b for b in res.bifurcations if b["type"] == "pd" and b["period"] == 1]
     assert len(pds) == 1
     pd1 = pds[0]
     assert pd1["wbar"] == pytest.approx(0.901358, abs=2e-6)
@@ -88,12 +90,12 @@ def test_period_doubling_located_and_switched(pd_near_0p9014):
     assert b1.iloc[1:3].stable.all()
     d4_p1 = np.interp(b1.wbar.iloc[1:], b0.wbar, b0.d4_max)
     assert (b1.d4_max.iloc[1:] > d4_p1 + 1e-5).all()     # the period-2 orbit swings further
-    fam = df.attrs["family"]
+    fam = res.family
     sub = [q.sub_distance for q in fam.branches[1].points[1:]]
     assert min(sub) > 1e-3
-    (chain,) = df.attrs["cascades"]
+    (chain,) = res.cascades
     assert chain["periods"] == [1] and pd1["child"] == 1   # period 2's own PD lies below
-    assert df.attrs["completed"]
+    assert res.completed
 
 
 def test_period_doubling_location_is_repeatable():
@@ -102,7 +104,7 @@ def test_period_doubling_location_is_repeatable():
     bracket)."""
     df = orbit_response(P, 0.9013, 0.9014, y0=Y_DOUBLE, switch=False, tol=1e-10,
                         tangent_tol=1e-7)
-    (pd1,) = [b for b in df.attrs["bifurcations"] if b["type"] == "pd"]
+    (pd1,) = [b for b in df.bifurcations if b["type"] == "pd"]
     assert pd1["wbar"] == pytest.approx(0.9013577, abs=3e-7)
 
 
@@ -111,7 +113,7 @@ def test_multipliers_against_finite_difference_monodromy():
     Jacobian of the shooting map (plain integrations at 1e-12, steps 1e-4 x scale: the
     map is smooth to ~5e-11 there, so the differences carry ~1e-6 of noise)."""
     df = orbit_response(P, 0.9, 0.9001, y0=Y_DOUBLE, switch=False, max_points=2, warn=False)
-    y = np.array(df.state.iloc[0])
+    y = np.array(df["state"].iloc[0])
     M = ob.ShootingMap(S, tol=1e-12)
     sc = rk.state_scale(S, 0.9 * S.omega_ref)
     cols = []
@@ -122,7 +124,7 @@ def test_multipliers_against_finite_difference_monodromy():
                     / (2 * e[j]))
     mu_fd = np.linalg.eigvals(np.column_stack(cols))
     mu_fd = mu_fd[np.argsort(-np.abs(mu_fd))]
-    mu = np.array(df.multipliers.iloc[0])
+    mu = np.array(df["multipliers"].iloc[0])
     assert np.allclose(mu[:3], mu_fd[:3], rtol=3e-5, atol=1e-6), (mu[:3], mu_fd[:3])
     # and the largest one is far from what a 10x coarser difference would give
     assert abs(mu[0] - (-1.6826)) < 1e-4
@@ -134,7 +136,7 @@ def test_shooting_against_the_time_integration():
     row = steady_state(P, 0.93)
     assert row["converged"] and row["regime"] == "single"
     df = orbit_response(P, 0.93, 0.9301, y0=row["state"], switch=False)
-    r = df.iloc[0]
+    r = df.to_frame().iloc[0]
     assert r.stable and r.regime == "single" and r.period == 1
     w = 0.93 * S.omega_ref
     s = rk.state_scale(S, w)
@@ -151,20 +153,21 @@ def test_shooting_against_the_time_integration():
 
 
 def test_orbit_bifurcation_in_k_C4():
-    df = orbit_bifurcation(P, "k_C4", 1.0, 1.01, wbar=0.85, switch=False)
+    res = orbit_bifurcation(P, "k_C4", 1.0, 1.01, wbar=0.85, switch=False)
+    df = res.to_frame()
     assert list(df.columns[:3]) == ["ratio", "value", "d4_max"]
-    assert df.attrs["completed"] and df.ratio.iloc[0] == 1.0 and df.ratio.iloc[-1] == 1.01
+    assert res.completed and df.ratio.iloc[0] == 1.0 and df.ratio.iloc[-1] == 1.01
     assert np.allclose(df.value, df.ratio * P.k_C4)
     assert df.stable.all() and (df.regime == "none").all()
-    assert df.attrs["parameter"] == "k_C4" and df.attrs["wbar"] == 0.85
-    assert not df.attrs["bifurcations"]
+    assert res.parameter == "k_C4" and res.wbar == 0.85
+    assert not res.bifurcations
 
 
 def test_failed_start_is_reported():
     with pytest.warns(UserWarning, match="^orbit_response: no orbit was traced"):
         df = orbit_response(P, 0.9, 0.91, y0=Y_DOUBLE * 1.5, start_max_iter=1)
-    assert len(df) == 0 and not df.attrs["completed"]
-    assert df.attrs["stop_reasons"][0].startswith("no period-1 orbit found")
+    assert len(df) == 0 and not df.completed
+    assert df.stop_reasons[0].startswith("no period-1 orbit found")
 
 
 def test_bad_options_and_ranges():
@@ -200,10 +203,10 @@ def test_bad_options_and_ranges():
 
 
 def test_table_concatenates():
-    """The tables of two runs concatenate (no arrays in attrs that pandas compares)."""
+    """The rows of two runs concatenate."""
     a = orbit_response(P, 0.85, 0.8501, switch=False)
     b = orbit_response(P, 0.8501, 0.8502, switch=False)
-    assert len(pd.concat([a, b])) == len(a) + len(b)
+    assert len(pd.concat([a.to_frame(), b.to_frame()])) == len(a) + len(b)
 
 
 def test_response_holds_the_impacting_family():
@@ -212,8 +215,9 @@ def test_response_holds_the_impacting_family():
     ~ +-0.055 mm, a multiplier ~ -1.7 at 0.9, unstable) comes from the HBM start, as a
     branch of its own; without the impacting starts it is missing."""
     kw = dict(max_points=6, switch=False, impacting_points=8, warn=False)   # traces cut short
-    df = orbit_response(P, 0.895, 0.905, **kw)
-    starts = df.attrs["impacting_starts"]
+    res = orbit_response(P, 0.895, 0.905, **kw)
+    df = res.to_frame()
+    starts = res.impacting_starts
     assert starts and any(s["traced"] for s in starts), starts
     fam = df[df.branch == next(s["branch"] for s in starts if s["traced"])]
     assert len(fam) >= 8 and (fam.regime == "double").all()
@@ -224,6 +228,6 @@ def test_response_holds_the_impacting_family():
     assert abs(lead.imag) < 1e-6 and -2.5 < lead.real < -1.2, lead
     assert (df[df.branch == 0].regime == "none").all()
     quiet = orbit_response(P, 0.895, 0.905, impacting_starts=False, **kw)
-    assert quiet.attrs["impacting_starts"] == [] and (quiet.regime == "none").all()
+    assert quiet.impacting_starts == [] and (quiet["regime"] == "none").all()
     with pytest.raises(ValueError, match="impacting_points"):
         orbit_response(P, 0.895, 0.905, impacting_points=-1)

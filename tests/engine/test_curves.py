@@ -64,7 +64,7 @@ def duffing_h1():
 
 
 def _amplitude2(df):
-    X = df.attrs["harmonics"]
+    X = df.harmonics
     return X[:, 1, 0] ** 2 + X[:, 2, 0] ** 2
 
 
@@ -79,7 +79,7 @@ def test_duffing_curve_solves_the_closed_form_cubic(duffing_h1):
 def test_duffing_folds_at_the_analytic_forcings(duffing_h1):
     A_f = fold_amplitudes()
     F_f = np.sqrt(g(A_f))                      # 0.6312 (A = 0.568) and 0.1933 (A = 1.655)
-    folds = duffing_h1.attrs["folds"]
+    folds = duffing_h1.folds
     assert len(folds) == 2
     assert folds[0]["p"] == pytest.approx(F_f[0], rel=1e-6)
     assert folds[1]["p"] == pytest.approx(F_f[1], rel=1e-6)
@@ -97,12 +97,12 @@ def test_duffing_solution_count_is_the_number_of_cubic_roots(duffing_h1):
 
 
 def test_duffing_one_curve_through_all_three_starts(duffing_h1):
-    a = duffing_h1.attrs
-    assert a["complete"]
-    assert [s["note"] for s in a["starts"]] == ["traced", "lies on a curve traced already",
+    a = duffing_h1
+    assert a.completed
+    assert [s["note"] for s in a.starts] == ["traced", "lies on a curve traced already",
                                                 "lies on a curve traced already"]
     assert set(duffing_h1["curve"]) == {0} and set(duffing_h1["branch"]) == {0}
-    up = [g_ for g_ in a["curves"][0]["legs"] if g_["direction"] == "up"]
+    up = [g_ for g_ in a.curves[0]["legs"] if g_["direction"] == "up"]
     # lower branch -> fold -> back over F = 0.4 (restart) -> fold -> over 0.4 -> F = 1
     assert [g_["stop_reason"].split(" at ")[0] for g_ in up] == [B.TURNED_BACK, B.TURNED_BACK,
                                                                   "reached p=1.0"]
@@ -112,15 +112,15 @@ def test_duffing_middle_branch_unstable_three_harmonics():
     """Hill with 3 harmonics: stable outside the two folds, unstable between them."""
     X0 = np.array([[0.0], [0.05 / D]])            # linear response, padded to 3 harmonics
     df = B.parameter_diagram(duffing, [X0], 0.05, 0.05, 1.0, W, nmax=3, eta=1, output="x")
-    assert df.attrs["complete"] and len(df.attrs["folds"]) == 2
-    i0, i1 = (f["row"] for f in df.attrs["folds"])
+    assert df.completed and len(df.folds) == 2
+    i0, i1 = (f["row"] for f in df.folds)
     st = df["stable"].to_numpy(bool)
     assert st[:i0].all() and st[i1 + 1:].all()
     assert not st[i0 + 1:i1].any()
     assert i1 - i0 > 20
     # the 3-harmonic folds lie within 1 % of the one-harmonic closed form (0.4 %, 0.7 %)
     F_f = np.sqrt(g(fold_amplitudes()))
-    assert [f["p"] for f in df.attrs["folds"]] == pytest.approx(F_f, rel=0.01)
+    assert [f["p"] for f in df.folds] == pytest.approx(F_f, rel=0.01)
 
 
 def test_duffing_stability_is_the_sign_of_dF2_dA_one_harmonic(duffing_h1):

@@ -54,7 +54,7 @@ def responses():
 
 def test_driveline_default_is_floquet_and_differs_from_hill_where_the_gear_impacts(responses):
     fl, hi = responses
-    assert fl.attrs["stability"] == "floquet" and hi.attrs["stability"] == "hill"
+    assert fl.stability == "floquet" and hi.stability == "hill"
     assert np.allclose(fl["wbar"], hi["wbar"], rtol=0, atol=1e-12)
     free = (fl["regime"] == "none").to_numpy()
     assert free.sum() > 50
@@ -84,7 +84,7 @@ def test_rows_say_whether_a_point_is_a_motion(responses):
 def test_located_stability_boundary_uses_the_branch_verdict(responses):
     from geardyn.engine.locate import Locator, stability_margin
     fl, hi = responses
-    br = fl.attrs["branch"]
+    br = fl.branch
     st = np.asarray(br.stable, bool)
     fold = np.asarray(br.fold, bool)
     changes = [i for i in np.flatnonzero(st[1:] != st[:-1]) + 1

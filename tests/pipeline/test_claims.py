@@ -4,6 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from geardyn.driveline.results import Joined, Response
 from geardyn.pipeline import claims, plotting
 
 
@@ -112,9 +113,8 @@ def _trace(wbar, d4_min, completed, stop="", stable=True, end=1.05):
     d = pd.DataFrame({"wbar": wbar, "d4_max": 0.06, "d4_mean": 0.05, "d4_min": d4_min,
                       "stable": stable, "regime": ["none" if m >= 0.05 else "double"
                                                    for m in d4_min]})
-    d.attrs = {"completed": completed, "stop_reason": stop, "seconds": 1.0,
-               "settings": {"wbar_end": end}}
-    return d
+    return Response(d, completed=completed, stop_reason=stop, seconds=1.0,
+                    settings={"wbar_end": end})
 
 
 def test_join_traces_pieces_and_coverage():
@@ -124,12 +124,13 @@ def test_join_traces_pieces_and_coverage():
     down = _trace([1.05, 0.95, 0.90, 0.80], [0.05, -0.06, -0.06, 0.05], True, "reached")
     j = claims.join_traces(up, down)
     assert list(j["piece"]) == [0] * 5 + [1] * 4
-    assert j.attrs["completed"] and j.attrs["covered"] and j.attrs["gaps"] == []
+    assert isinstance(j, Joined)
+    assert j.completed and j.covered and j.gaps == []
     alone = claims.join_traces(up)
-    assert not alone.attrs["completed"] and alone.attrs["gaps"] == [(pytest.approx(0.90), 1.05)]
+    assert not alone.completed and alone.gaps == [(pytest.approx(0.90), 1.05)]
     d2 = _trace([1.05, 0.93], [0.05, 0.05], False, "stopped")
     both = claims.join_traces(up, d2)
-    assert not both.attrs["completed"] and both.attrs["gaps"] == [(pytest.approx(0.90), 0.93)]
+    assert not both.completed and both.gaps == [(pytest.approx(0.90), 0.93)]
     # plotted trace by trace: no line joins the two traces
     fig = plotting.PaperFigure("x").line(j, "joined")
     for ln in fig.axes[0].lines[2:]:

@@ -8,6 +8,7 @@ from matplotlib.colors import LogNorm, to_rgba
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
+from geardyn.driveline.results import Diagram, Orbits
 from geardyn.pipeline import mapplots, plotting
 
 
@@ -44,22 +45,24 @@ def test_time_history_figure_and_markdown(tmp_path):
         plotting.time_history_figure([dict(t=t, ns=t[:-1], hbm=t)])
 
 
-def test_stacked_numbers_traces_and_drops_their_attrs():
-    """Traces with different attrs (as the true-orbit tables carry) join into one table,
-    each numbered in ``piece``, the inputs left as they were."""
-    import pandas as pd
-    from geardyn.pipeline import plotting
-
-    a = pd.DataFrame({"wbar": [0.8, 0.81], "d4_max": [1.0, 2.0]})
-    b = pd.DataFrame({"wbar": [1.05], "d4_max": [3.0]})
-    a.attrs = {"table": pd.DataFrame({"x": [1]}), "stop_reasons": ["a"]}
-    b.attrs = {"table": pd.DataFrame({"x": [2]}), "stop_reasons": ["b"]}
+def test_stacked_numbers_traces_results_or_tables():
+    """Traces given as results with different facts (as the true-orbit results carry) or
+    as tables join into one plain table, each numbered in ``piece``, the inputs left as
+    they were."""
+    a = Orbits(pd.DataFrame({"wbar": [0.8, 0.81], "d4_max": [1.0, 2.0]}),
+               conditioning={"table": pd.DataFrame({"x": [1]})}, stop_reasons=["a"])
+    b = Orbits(pd.DataFrame({"wbar": [1.05], "d4_max": [3.0]}),
+               conditioning={"table": pd.DataFrame({"x": [2]})}, stop_reasons=["b"])
     out = plotting.stacked([a, b])
+    assert type(out) is pd.DataFrame
     assert out["piece"].tolist() == [0, 0, 1] and out["d4_max"].tolist() == [1.0, 2.0, 3.0]
-    assert out.attrs == {} and a.attrs["stop_reasons"] == ["a"] and "piece" not in a.columns
-    # a trace of several branches (an orbit_response table) is drawn branch by branch
+    assert out.attrs == {} and a.stop_reasons == ["a"] and "piece" not in a.columns
+    assert a["d4_max"].tolist() == [1.0, 2.0]
+    # a trace of several branches (an orbit_response table) is drawn branch by branch;
+    # results and tables mix
     c = pd.DataFrame({"wbar": [0.9, 0.91, 0.88, 0.89], "d4_max": [1.0] * 4, "branch": [0, 0, 1, 1]})
     assert plotting.stacked([a, c, b])["piece"].tolist() == [0, 0, 1, 1, 2, 2, 3]
+    assert "piece" not in c.columns and c["branch"].tolist() == [0, 0, 1, 1]
 
 
 def test_legend_names_the_method_of_each_unstable_verdict():
@@ -157,8 +160,7 @@ def _bifurcation(stable=None, orbit=None):
                        "branch": 0})
     if orbit is not None:
         df["orbit"] = orbit
-    df.attrs["stability"] = "hill"
-    return df
+    return Diagram(table=df, parameter="T_Du", stability="hill")
 
 
 def test_legend_keys_are_the_markers_drawn():
@@ -235,7 +237,7 @@ def test_every_hbm_figure_marks_non_orbits_alike_beneath_the_curves():
         else:
             df = _bifurcation(stable=np.arange(30) % 3 > 0, orbit=np.arange(30) < 12)
             fig.bifurcation(df, x="ratio")
-            n_bad = int((~df.orbit).sum())
+            n_bad = int((~df["orbit"]).sum())
         fig.finish()
         try:
             marks = _not_orbit_marks(fig.fig)
@@ -270,7 +272,7 @@ def test_true_orbits_are_drawn_above_the_hbm_series():
         else:
             fig.bifurcation(_bifurcation(stable=np.arange(30) % 2 > 0, orbit=np.arange(30) < 5))
             x = "ratio"
-            orb = _bifurcation().drop(columns="branch")
+            orb = _bifurcation().to_frame().drop(columns="branch")
         hbm = set(fig.axes[0].get_lines())
         fig.line(orb, "true orbits", x=x, color="tab:purple", stability="Floquet", orbits=True)
         try:
