@@ -398,8 +398,8 @@ def _locate_impact_end(df, r_lin, limit_mm):
     do not bracket a root of g or Newton fails (e.g. next to a fold in the ratio)."""
     from .located import refined_extreme
     a, df = df, df.table
-    need = ("harmonics", "params", "parameter", "wbar", "nmax", "eta")
-    if any(getattr(a, k) is None for k in need):
+    if (a.harmonics is None or a.params is None or not a.parameter
+            or not np.isfinite(a.wbar) or a.nmax < 1 or a.eta < 1):
         return r_lin, "interpolated"
     pos = {label: i for i, label in enumerate(df.index)}
     seg = None
@@ -419,10 +419,10 @@ def _locate_impact_end(df, r_lin, limit_mm):
 
     def g(r):
         t = (r - xj) / (xk - xj)
-        sys = system_of(r)
         try:
+            sys = system_of(r)
             _, basis, Xb, res = solve_layout(sys, (1 - t) * H[j] + t * H[k], a.wbar, bs)
-        except np.linalg.LinAlgError:
+        except (np.linalg.LinAlgError, ValueError):
             return None
         if not res.converged:
             return None
@@ -434,7 +434,7 @@ def _locate_impact_end(df, r_lin, limit_mm):
     if g_lo is None or g_hi is None or not g_lo * g_hi < 0:
         return r_lin, "interpolated"
     br = root(g, lo, hi, g_lo, g_hi, xtol=ROOT_XTOL)
-    if br.failed:
+    if br.failed or not br.converged:
         return r_lin, "interpolated"
     return float(br.best()), "located"
 

@@ -462,7 +462,7 @@ def orbit_bifurcation(params: Parameters, parameter: str, ratio_start: float,
 
     Columns as :func:`orbit_response` with ``ratio`` and ``value`` (the parameter) in place
     of ``wbar``; the facts likewise (located points by ``ratio`` and ``value``) plus
-    ``parameter, nominal, wbar``. An incomplete family warns as in :func:`orbit_response`
+    ``parameter, nominal, fixed_wbar``. An incomplete family warns as in :func:`orbit_response`
     unless ``warn=False``.
     """
     t0 = time.perf_counter()
@@ -492,7 +492,7 @@ def orbit_bifurcation(params: Parameters, parameter: str, ratio_start: float,
                     options={k: v for k, v in eng.items() if k != "progress"},
                     params=model.describe())
     extra = dict(settings=settings, b=float(model.b), parameter=parameter,
-                 nominal=nominal, wbar=wbar)
+                 nominal=nominal, fixed_wbar=wbar)
     y_start, why = _start_state(sys0, wbar * sys0.omega_ref, st, 2 * sys0.n)
     if y_start is None:
         return _warned(_failed("ratio", True, why, t0, extra), "orbit_bifurcation", "ratio",

@@ -183,9 +183,9 @@ def check_steady_options(options: dict) -> SteadyOptions:
 
 # ------------------------------------------------------------------------------- HBM
 def branch_table(br, b, param_col="wbar", n_samples=1024, measures=True):
-    """DataFrame of a :class:`~geardyn.engine.continuation.Branch` (delta_4 in mm), with
-    the impact and energy columns of :mod:`geardyn.driveline.impacts` (NaN with
-    ``measures=False``)."""
+    """The :class:`~geardyn.driveline.results.Response` of a
+    :class:`~geardyn.engine.continuation.Branch`: its rows (delta_4 in mm) with the impact
+    and energy columns of :mod:`geardyn.driveline.impacts` (NaN with ``measures=False``)."""
     st = br.stats(br.system.observed, n_samples) * 1e3 if len(br) else np.zeros((0, 3))
     df = pd.DataFrame({
         param_col: np.asarray(br.lam, float),
@@ -347,7 +347,7 @@ def hbm_sweep(params, wbar_start=0.8, wbar_end=1.05, direction="up", nmax=6, eta
     wbar_end = check_number("wbar_end", wbar_end, positive=True)
     if wbar_start == wbar_end:
         raise ValueError(f"wbar_end: must differ from wbar_start ({wbar_start!r})")
-    if response is not None and (not isinstance(response, Response)
+    if response is not None and (type(response) is not Response
                                  or not {"wbar", "stable"} <= set(response.columns)):
         raise ValueError("response: must be a result of hbm_response() (traced in the sweep "
                          f"direction), got {type(response).__name__}")

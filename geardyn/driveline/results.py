@@ -175,6 +175,7 @@ class Orbits(Result):
     """``orbit_response``: each start from an impacting HBM solution (``wbar, d4_max,
     d4_min, regime, run, traced, branch, points, reason``)."""
     parameter: str | None = None
-    """``orbit_bifurcation``: the parameter, its nominal value and the fixed w_bar."""
+    """``orbit_bifurcation``: the parameter, its nominal value and the fixed w_bar
+    (``fixed_wbar``: an ``orbit_response``'s rows have a ``wbar`` column, which it is not)."""
     nominal: float | None = None
-    wbar: float | None = None
+    fixed_wbar: float | None = None

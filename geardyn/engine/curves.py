@@ -408,9 +408,9 @@ def parameter_diagram(system_of, starts, p0, p_start, p_end, wbar, nmax=6, eta=2
     not on a traced one (:func:`_trace_curves`), tabulate the curves and drop the parts
     traced twice (:func:`_merge_overlaps`), join the pieces (:func:`_join_pieces`).
 
-    Returns a DataFrame in curve order with ``p, max, mean, min, stable, fold, leg,
-    newton_iterations, bifurcation, branch`` (piece id: one polyline) and ``curve``
-    (connected-curve id), as a :class:`Curves` (its fields: the class).
+    Returns a :class:`Curves`, rows in curve order: ``p, max, mean, min, stable, fold,
+    leg, newton_iterations, bifurcation, branch`` (piece id: one polyline) and ``curve``
+    (connected-curve id).
     """
     check_range(p_start, p_end, p0, names=("p_start", "p_end"))
     lo, hi = float(p_start), float(p_end)

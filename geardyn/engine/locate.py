@@ -124,7 +124,7 @@ class Locator:
         if fa * fb > 0:
             return None
         br = root(f, 0.0, 1.0, fa, fb, xtol)
-        return None if br.failed else self.point(i, br.best())
+        return self.point(i, br.best()) if br.converged and not br.failed else None
 
     def boundary(self, i, predicate, utol=1e-9):
         """Where a yes/no property of the solution (stable, impacting, ...) changes between
@@ -167,15 +167,17 @@ class Locator:
 
 @dataclasses.dataclass
 class Bracket:
-    """The end of :func:`root`: the final bracket [lo, hi] with the values there (lo's
-    sign is the start's ``f_lo``), the evaluations made, and ``failed`` when ``f`` had no
-    value inside (the bracket is then the last one with values at both ends)."""
+    """The end of :func:`root`: the final bracket [lo, hi] with the values of f there
+    (lo's sign is the start's ``f_lo``), the evaluations made, ``converged`` when the
+    bracket met the tolerance (or an exact zero was hit), and ``failed`` when ``f`` had
+    no value inside (the bracket is then the last one with values at both ends)."""
     lo: float
     hi: float
     f_lo: float
     f_hi: float
     evaluations: int
     failed: bool = False
+    converged: bool = False
 
     def best(self) -> float:
         """The end where |f| is smaller (lo on a tie)."""
@@ -198,6 +200,7 @@ def root(f, lo, hi, f_lo, f_hi, xtol, max_iter=100, scale=1.0) -> Bracket:
     """
     side, n, widths = 0, 0, [abs(hi - lo)]
     failed = False
+    v_lo, v_hi = f_lo, f_hi          # f at the ends (f_lo, f_hi: halved by Illinois)
     while scale * abs(hi - lo) > xtol and n < max_iter:
         c = hi - f_hi * (hi - lo) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (lo + hi)
         w = hi - lo
@@ -217,20 +220,20 @@ def root(f, lo, hi, f_lo, f_hi, xtol, max_iter=100, scale=1.0) -> Bracket:
                 break
         if fc == 0.0:
             lo = hi = c
-            f_lo = f_hi = 0.0
+            f_lo = f_hi = v_lo = v_hi = 0.0
             break
         if np.sign(fc) == np.sign(f_hi):
-            hi, f_hi = c, fc
+            hi, f_hi, v_hi = c, fc, fc
             if side == -1:
                 f_lo *= 0.5
             side = -1
         else:
-            lo, f_lo = c, fc
+            lo, f_lo, v_lo = c, fc, fc
             if side == +1:
                 f_hi *= 0.5
             side = +1
         widths.append(abs(hi - lo))
-    return Bracket(lo, hi, f_lo, f_hi, n, failed)
+    return Bracket(lo, hi, v_lo, v_hi, n, failed, lo == hi or scale * abs(hi - lo) <= xtol)
 
 
 def bisect(switched, before, after, xtol):

@@ -14,7 +14,8 @@ Result cache: ``key = sha256(json({name, inputs, code_version}))`` with
   field, arrays by dtype, shape and values, floats by ``repr`` so no digit is lost),
 * ``code_version`` = sha256 over the code a cached computation runs: the sources of the
   engine and driveline layers (``geardyn/engine/**/*.py``, ``geardyn/driveline/**/*.py``)
-  and the driveline's data (``geardyn/driveline/data/*``). The pipeline (claims, report,
+  the driveline's data (``geardyn/driveline/data/*``) and the argument checks below the
+  layers (``geardyn/_checks.py``, whose results feed every call). The pipeline (claims, report,
   plotting, tables, this module) is not part of it: editing the report recomputes no HBM
   or NS result. :func:`pipeline_version` hashes the pipeline the same way; the notebook
   runs of ``reproduce.py`` are keyed on both.
@@ -46,6 +47,7 @@ from .._atomic import atomic_path
 
 PACKAGE_DIR = Path(__file__).resolve().parent.parent       # geardyn/
 COMPUTATION_LAYERS = ("engine", "driveline")                # what cached computations run
+COMPUTATION_BELOW = ("_checks.py",)                         # ... and the checks they share
 PIPELINE_LAYERS = ("pipeline",)
 
 
@@ -182,8 +184,13 @@ def layers_version(layers, package_dir=PACKAGE_DIR) -> str:
 
 def code_version(package_dir=PACKAGE_DIR) -> str:
     """The version of the code cached computations run (module docstring): the engine and
-    driveline layers with their data."""
-    return layers_version(COMPUTATION_LAYERS, package_dir)
+    driveline layers with their data, and the argument checks below them."""
+    h = hashlib.sha256(layers_version(COMPUTATION_LAYERS, package_dir).encode())
+    for name in COMPUTATION_BELOW:
+        f = Path(package_dir) / name
+        if f.is_file():
+            h.update(b"\0" + name.encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()
 
 
 def pipeline_version(package_dir=PACKAGE_DIR) -> str:

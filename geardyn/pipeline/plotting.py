@@ -298,7 +298,8 @@ class PaperFigure:
                     label: str = "", size: float = 3.0):
         """Bifurcation diagram: "●" stable, red "+" unstable (Figs. 11-15); rows with
         ``orbit == False`` marked by :func:`mark_not_orbit` as on every HBM curve."""
-        by = str(df.stability if isinstance(df, Result) else "hill").capitalize()
+        by = str(getattr(df, "stability", "hill") if isinstance(df, Result)
+                 else "hill").capitalize()
         df = frame(df)
         st = df[stable].to_numpy(bool)
         pre = f"{label}: " if label else "HBM "

@@ -159,7 +159,7 @@ def test_orbit_bifurcation_in_k_C4():
     assert res.completed and df.ratio.iloc[0] == 1.0 and df.ratio.iloc[-1] == 1.01
     assert np.allclose(df.value, df.ratio * P.k_C4)
     assert df.stable.all() and (df.regime == "none").all()
-    assert res.parameter == "k_C4" and res.wbar == 0.85
+    assert res.parameter == "k_C4" and res.fixed_wbar == 0.85
     assert not res.bifurcations
 
 

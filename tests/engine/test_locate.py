@@ -29,7 +29,9 @@ def test_root_brackets_the_known_zero_faster_than_bisection(f, lo, hi, x_star):
     assert abs(br.hi - br.lo) <= 1e-13 or br.f_lo == br.f_hi == 0.0
     assert min(br.lo, br.hi) - 1e-15 <= x_star <= max(br.lo, br.hi) + 1e-15
     assert abs(br.best() - x_star) <= 1e-13
-    assert not br.failed and br.evaluations == len(calls)
+    assert not br.failed and br.converged and br.evaluations == len(calls)
+    # the values at the ends are f's own there (not the Illinois-halved ones)
+    assert br.f_lo == f(br.lo) and br.f_hi == f(br.hi)
     # the sign of each end is kept: lo keeps the start's sign at lo
     assert np.sign(br.f_lo) in (np.sign(f(lo)), 0.0)
     # never worse than bisection, which needs log2(|hi - lo| / xtol) = 44-45 evaluations
@@ -45,6 +47,7 @@ def test_root_scale_and_max_iter():
     br = root(lambda x: math.tanh(50 * (x - 0.61)), 0.0, 1.0, math.tanh(-30.5),
               math.tanh(19.5), xtol=1e-15, max_iter=3)
     assert br.evaluations == 3 and abs(br.hi - br.lo) > 1e-15 and not br.failed
+    assert not br.converged                  # out of evaluations: said, not hidden
 
 
 def test_root_exact_zero_and_failures():
@@ -57,7 +60,8 @@ def test_root_exact_zero_and_failures():
     assert not br.failed and abs(br.best() - 0.7) <= 1e-12
     # no value anywhere inside: reported, the last bracket with values kept
     br = root(lambda x: None, 0.0, 1.0, -1.0, 1.0, xtol=1e-12)
-    assert br.failed and (br.lo, br.hi) == (0.0, 1.0) and br.evaluations == 2
+    assert br.failed and not br.converged and (br.lo, br.hi) == (0.0, 1.0)
+    assert br.evaluations == 2
 
 
 def test_bisect_halves_to_the_known_switch():

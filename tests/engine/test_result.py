@@ -160,3 +160,14 @@ def test_diagram_pickles_with_its_arrays():
     assert back.folds == [dict(ratio=0.85, vertex_ratio=0.851)]
     pd.testing.assert_frame_equal(back.to_frame(), d.to_frame())
     assert {f.name for f in dataclasses.fields(back)} == {"table", *Diagram.fact_names()}
+
+
+def test_a_sweep_is_read_off_a_response_only():
+    """hbm_sweep(response=) takes what hbm_response returned: a Joined response (two
+    traces, rows numbered across both) or a Sweep is refused, naming the argument."""
+    import geardyn
+    from geardyn.driveline.results import Joined, Sweep
+    rows = _rows()
+    for r in (Joined(rows, completed=True), Sweep(rows, completed=True)):
+        with pytest.raises(ValueError, match=r"^response: must be a result of hbm_response"):
+            geardyn.hbm_sweep(geardyn.paper_parameters(), 0.8, 0.9, response=r)

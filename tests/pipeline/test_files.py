@@ -127,6 +127,7 @@ def _package(tmp_path):
         (pkg / layer / "a.py").write_text("x = 1\n")
     (pkg / "driveline" / "data" / "t.json").write_text("{}")
     (pkg / "pipeline" / "data" / "claims.csv").write_text("id\n")
+    (pkg / "_checks.py").write_text("y = 1\n")          # below the layers, shared by both
     return pkg
 
 
@@ -139,7 +140,9 @@ def test_code_version_tracks_sources(tmp_path):
     (pkg / "driveline" / "data" / "t.json").write_text('{"a": 1}')
     v3 = gio.code_version(pkg)
     (pkg / "driveline" / "a.py").write_text("x = 3\n")
-    assert len({v1, v2, v3, gio.code_version(pkg)}) == 4
+    v4 = gio.code_version(pkg)
+    (pkg / "_checks.py").write_text("y = 2\n")     # the checks feed every cached call
+    assert len({v1, v2, v3, v4, gio.code_version(pkg)}) == 5
     assert len(gio.code_version()) == 64
 
 
@@ -157,10 +160,13 @@ def test_editing_the_pipeline_keeps_the_computation_key(tmp_path):
     assert gio.pipeline_version(pkg) != pipe
     (pkg / "engine" / "a.py").write_text("x = 2\n")
     assert gio.code_version(pkg) != code
-    # the installed package: the computation version covers exactly engine + driveline
+    # the installed package: the computation version covers engine + driveline and the
+    # argument checks below them (their results feed every cached call), nothing else
     here = gio.PACKAGE_DIR
-    assert gio.code_version() == gio.layers_version(("engine", "driveline"), here)
-    assert gio.code_version() != gio.pipeline_version()
+    assert gio.COMPUTATION_LAYERS == ("engine", "driveline")
+    assert gio.COMPUTATION_BELOW == ("_checks.py",) and (here / "_checks.py").is_file()
+    assert gio.code_version() == gio.code_version(here) != gio.pipeline_version()
+    assert gio.code_version() != gio.layers_version(("engine", "driveline"), here)
 
 
 def test_cache_inputs_are_exact_and_typed():
