@@ -278,9 +278,7 @@ def bifurcation(params: Parameters, parameter: str, ratio_start: float, ratio_en
 def _diagram(d, name="df"):
     """(the diagram, its rows) of a :func:`bifurcation` result; a TypeError naming the
     argument for anything else."""
-    if not isinstance(d, Diagram):
-        raise TypeError(f"{name}: expected the result of geardyn.bifurcation(), got "
-                        f"{type(d).__name__}")
+    d = Diagram.expect(d, name)
     return d, d.table
 
 

@@ -38,9 +38,7 @@ N_SAMPLES = 1024    # samples per base period of the delta_4 statistics (as Bran
 def _branches(df, name="df"):
     """[(piece id, Branch, row offset in df)] of a response; a TypeError naming the
     argument for anything else (a table's ``branch`` column is no Branch)."""
-    if not isinstance(df, Response):
-        raise TypeError(f"{name}: expected a result of geardyn.hbm_response() or "
-                        f"hbm_sweep(), got {type(df).__name__}")
+    Response.expect(df, name)
     if "piece" in df.columns and getattr(df, "branches", None):
         out, start = [], 0
         for k, br in enumerate(df.branches):

@@ -71,6 +71,7 @@ import time
 import numpy as np
 import pandas as pd
 
+from geardyn._checks import check_number
 from geardyn.engine import shooting
 from geardyn.driveline.diagrams import (_check_parameter, nominal_value, parameters_at,
                                         system_of_ratio)
@@ -123,14 +124,6 @@ def _split_options(options, lam_scale_default):
         raise ValueError(f"method: shooting needs an adaptive method ('DP5'), got "
                          f"{mo['method']!r}")
     return mo, eng, st
-
-
-def _check_value(name, v, positive=True):
-    if not isinstance(v, (int, float, np.floating, np.integer)) or isinstance(v, bool) \
-            or not np.isfinite(v) or (positive and v <= 0):
-        raise ValueError(f"{name}: must be a {'positive ' if positive else ''}finite number, "
-                         f"got {v!r}")
-    return float(v)
 
 
 def _start_state(system, w, st, n2):
@@ -310,12 +303,13 @@ def orbit_response(params: Parameters, wbar_start: float, wbar_end: float, warn:
         v = options["impacting_points"]
         if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 0:
             raise ValueError(f"impacting_points: must be an integer >= 0, got {v!r}")
-    lo_hi = (_check_value("wbar_start", wbar_start), _check_value("wbar_end", wbar_end))
+    lo_hi = (check_number("wbar_start", wbar_start, positive=True),
+             check_number("wbar_end", wbar_end, positive=True))
     if lo_hi[0] == lo_hi[1]:
         raise ValueError("wbar_end: must differ from wbar_start")
     mo, eng, st = _split_options(options, 0.01)
     lo, hi = sorted(lo_hi)
-    start = _check_value("start", st.get("start", lo_hi[0]))
+    start = check_number("start", st.get("start", lo_hi[0]), positive=True)
     if not lo <= start <= hi:
         raise ValueError(f"start: {start} lies outside the range [{lo}, {hi}]")
     period = st.get("period", 1)
@@ -469,11 +463,11 @@ def orbit_bifurcation(params: Parameters, parameter: str, ratio_start: float,
     model = as_model(params)
     warn = check_warn(warn)
     _check_parameter(model, parameter)
-    r0 = _check_value("ratio_start", ratio_start)
-    r1 = _check_value("ratio_end", ratio_end)
+    r0 = check_number("ratio_start", ratio_start, positive=True)
+    r1 = check_number("ratio_end", ratio_end, positive=True)
     if r0 == r1:
         raise ValueError("ratio_end: must differ from ratio_start")
-    wbar = _check_value("wbar", wbar)
+    wbar = check_number("wbar", wbar, positive=True)
     lo, hi = sorted((r0, r1))
     for name, r in (("ratio_start", r0), ("ratio_end", r1)):
         try:
@@ -481,7 +475,7 @@ def orbit_bifurcation(params: Parameters, parameter: str, ratio_start: float,
         except ValueError as exc:
             raise ValueError(f"{name}: {parameter} at ratio {r} is invalid: {exc}") from None
     mo, eng, st = _split_options(options, 0.01 * max(abs(lo), abs(hi)))
-    start = _check_value("start", st.get("start", r0))
+    start = check_number("start", st.get("start", r0), positive=True)
     if not lo <= start <= hi:
         raise ValueError(f"start: {start} lies outside the range [{lo}, {hi}]")
     nominal = nominal_value(params, parameter)

@@ -33,6 +33,7 @@ class Response(Result):
     """An HBM frequency response (or any branch tabulated by
     :func:`~geardyn.driveline.response.branch_table`)."""
 
+    produced_by = "a result of geardyn.hbm_response() or hbm_sweep()"
     branch: object = None
     """The :class:`~geardyn.engine.continuation.Branch`: harmonics, tangents, exponents
     (``branch.time(i, "d4")``)."""
@@ -87,6 +88,7 @@ class TimeSweep(Result):
 class Diagram(Result):
     """An HBM bifurcation diagram in a model parameter (rows in curve order)."""
 
+    produced_by = "the result of geardyn.bifurcation()"
     parameter: str = ""
     nominal: float = np.nan
     """The parameter's nominal value (``value = ratio * nominal``)."""

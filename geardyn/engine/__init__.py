@@ -3,7 +3,8 @@
 ``forces`` (force-law kernels and their registry), ``system`` (M, C, K + elements),
 ``lapack`` (the LAPACK bindings of the kernels), ``result`` (results as values: rows and
 typed facts), ``hbm`` (harmonic basis, AFT residual),
-``newton`` (Newton, compiled HBM Newton, the fixed-frequency solve, the tangent),
+``newton`` (the one Newton and its options, its compiled HBM twin, the fixed-frequency
+solve, the tangent),
 ``hill`` (Hill's Floquet exponents), ``floquet`` (the converged time-domain multipliers of an
 HBM solution's linearisation), ``stability`` (the one seam choosing between them),
 ``arclength`` (the one pseudo-arclength loop and its shared options), ``continuation`` (HBM

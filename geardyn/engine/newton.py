@@ -1,21 +1,47 @@
-"""Scaled, damped Newton corrector for HBM systems.
+"""The one Newton: R(z) = 0 by scaled, damped Newton iterations, and its compiled HBM twin.
 
-Solves R(y) = 0 in scaled unknowns xi = y / s_x and scaled residual r = R / s_r (angles in
-rad, sub-micron mesh penetrations in m and kN forces live in one vector; the scales make
-them O(1)). Each step solves J_s d = -r with J_s = diag(1/s_r) J diag(s_x), then backtracks
-(Armijo on ||r||_2, halving, at most ``max_halvings`` times).
+Unknowns y = z * s_x (s_x the unknowns' scales, e.g. rad, um of mesh penetration and kN
+in one vector); the caller's ``evaluate`` returns the scaled residual F = R / s_r and the
+scaled Jacobian J_s = diag(1/s_r) dR/dy diag(s_x). Each iteration solves
 
-Convergence test (stated): ||r||_inf <= tol_r and ||d||_inf <= tol_x for the last full
-step, or ||r||_inf <= 1e-3 tol_r. Anything else after ``max_iter`` steps, a singular
-Jacobian, a non-finite residual or a failed line search is reported as not converged with
-its reason; the caller must not use such a point as a solution.
+    J_s d = -F                      (or, bordered, [J_s; t^T] d = -[F; t . (z - z_p)])
 
-:func:`newton_hbm` is the same algorithm (steps, line search, test, reasons) compiled with
-numba for the HBM equations of a frequency continuation, R of :mod:`geardyn.engine.hbm`
-with or without the pseudo-arclength row; the whole solve is one call that releases the
-GIL (Hill eigenproblems run in threads beside it). :func:`newton` serves the problems
-that are not an HBM residual at a frequency (the corrector of a continuation in a model
-parameter, whose dR/dp is a difference quotient).
+shortens d to ``max_step``, and backtracks: z + a d with a = 1, 1/2, ... (``trials``
+values) until the sufficient decrease ||F(z + a d)|| < (1 - 1e-4 a) ||F(z)|| holds
+(``decrease="squared"``: ||F||_2^2 <= (1 - 1e-4 a) ||F(z)||_2^2). Converged when
+||F|| <= ``tol_done`` before a step, or ||F|| <= ``tol_r`` and ||a d|| <= ``tol_x`` after
+one; any other end (``max_iter`` steps, a singular matrix, a failed evaluation, a failed
+line search) is reported as not converged, with its reason; the caller must not use such
+a point as a solution.
+
+The variants are options of the one loop (:class:`NewtonOptions`):
+
+- ``jacobian="every"``: a fresh Jacobian at every trial point (full Newton; the HBM
+  corrector, the static equilibrium, the HBM continuation in a model parameter);
+- ``"after"``: trial points by residual only, a fresh Jacobian at the accepted one (a
+  shooting Newton whose Jacobian costs a tangent integration: :func:`~geardyn.engine.
+  shooting.periodic_orbit`);
+- ``"broyden"``: chord iterations with Broyden's rank-one update
+  J += ((F_new - F) - J dz) dz^T / (dz . dz), from a given Jacobian (the previous point's
+  on an orbit branch) or a fresh one; a fresh Jacobian whenever the update misleads (no
+  decrease, a singular matrix) or contracts the residual by less than ``refresh_ratio``
+  (the orbit corrector of :mod:`geardyn.engine.orbits`, the NS steady-state
+  acceleration).
+
+When even a fresh Jacobian gives no decrease, ``remedy(z)`` (at most ``remedies`` times:
+iterating a contracting map towards its stable orbit) restarts the iteration; a residual
+already below ``noise_floor`` x tol_done is accepted (a computed map is smooth only to its
+noise, which is higher next to a grazing contact); ``stall="any decrease"`` takes the
+last trial if it lowered ||F|| at all.
+
+:func:`newton_hbm` is the ``"every"`` variant compiled with numba for the HBM equations of
+a frequency continuation, R of :mod:`geardyn.engine.hbm` with or without the
+pseudo-arclength row: the whole solve is one call that releases the GIL (Hill
+eigenproblems run in threads beside it), and a test holds it to :func:`newton` iterate by
+iterate. It is a twin, not a second algorithm: the HBM corrector is the hot path of every
+frequency response, and numba cannot call the loop with a residual passed in without
+compiling it again in every process (a function argument defeats numba's cache).
+:func:`newton` is the ``"every"`` variant on an unscaled ``fun(y) -> (R, J, extra)``.
 
 :func:`solve_fixed` is the one fixed-frequency HBM solve: Newton (:func:`newton_hbm`) on
 R(X, w) = 0 at a given w_bar, to :data:`NEWTON_TOL` unless told otherwise. Every
@@ -29,16 +55,63 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import math
 
 import numpy as np
-import scipy.linalg
 from numba import njit
 
+from .._checks import check_integer, check_number
 from . import hbm
 from .lapack import dgetrf
 from .system import SystemArrays
 
 NEWTON_TOL = 1e-9   # tol_r = tol_x of every fixed-frequency HBM solve (solve_fixed)
+
+JACOBIANS = ("every", "after", "broyden")
+
+
+@dataclasses.dataclass(frozen=True)
+class NewtonOptions:
+    """The variants of the one Newton (:func:`solve`, module docstring); every field is
+    checked and named in its error."""
+    norm: str = "inf"            # "inf" or "rms": the measure of the scaled F and step
+    tol_done: float = 1e-11      # converged when ||F|| <= tol_done before a step ...
+    tol_r: float = 1e-8          # ... or when ||F|| <= tol_r and ||a d|| <= tol_x after
+    tol_x: float = 1e-8          # one (tol_r may be inf: the step alone decides)
+    max_iter: int = 25           # steps at most
+    max_step: float = math.inf   # a longer d is shortened to this ...
+    max_step_norm: str = "2"     # ... measured in this norm ("2" or "rms")
+    trials: int = 9              # line-search step lengths 1, 1/2, ..., 2^-(trials-1)
+    decrease: str = "squared"    # "squared" (||F||_2^2) or "norm" (||F||): the Armijo test
+    jacobian: str = "every"      # "every", "after" or "broyden" (module docstring)
+    refresh_ratio: float = math.inf  # broyden: fresh Jacobian when ||F_new|| > ratio ||F||
+    stall: str = "fail"          # "fail" or "any decrease" (last trial, if lower at all)
+    noise_floor: float = 0.0     # a stall below noise_floor x tol_done is converged (0: never)
+    remedies: int = 0            # calls of ``remedy(z)`` on a stall with a fresh Jacobian
+
+    def __post_init__(self):
+        for name, allowed in (("norm", ("inf", "rms")), ("max_step_norm", ("2", "rms")),
+                              ("decrease", ("squared", "norm")), ("jacobian", JACOBIANS),
+                              ("stall", ("fail", "any decrease"))):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name}: must be one of {allowed}, got "
+                                 f"{getattr(self, name)!r}")
+        check_number("tol_x", self.tol_x, positive=True)
+        if check_number("tol_done", self.tol_done) < 0:      # 0: the step test alone
+            raise ValueError(f"tol_done: must be >= 0, got {self.tol_done!r}")
+        for name in ("tol_r", "max_step", "refresh_ratio"):
+            v = getattr(self, name)
+            if not (v == math.inf or check_number(name, v, positive=True)):
+                raise ValueError(f"{name}: must be positive, got {v!r}")
+        check_integer("max_iter", self.max_iter, 1)
+        check_integer("trials", self.trials, 1)
+        check_integer("remedies", self.remedies, 0)
+        if not (self.noise_floor == 0 or check_number("noise_floor", self.noise_floor,
+                                                      positive=True)):
+            raise ValueError(f"noise_floor: must be >= 0, got {self.noise_floor!r}")
+
+    def replace(self, **changes) -> "NewtonOptions":
+        return dataclasses.replace(self, **changes)
 
 
 @dataclasses.dataclass
@@ -46,59 +119,189 @@ class NewtonResult:
     y: np.ndarray
     converged: bool
     iterations: int
-    residual: float          # ||r||_inf at y
-    step: float              # ||d||_inf of the last step
+    residual: float          # ||F|| at y, in the options' norm
+    step: float              # ||a d|| of the last step (0 before the first)
     reason: str
-    J: np.ndarray | None = None   # unscaled Jacobian at y (when available)
-    extra: object = None          # whatever ``fun`` returned beyond (R, J) at y
+    J: np.ndarray | None = None   # the Jacobian at y (scaled in solve, unscaled in newton)
+    extra: object = None          # whatever ``evaluate`` returned beyond (F, J) at y
+
+
+def _norm(v, kind):
+    if kind == "inf":
+        return float(np.max(np.abs(v)))
+    if kind == "rms":
+        return float(np.sqrt(np.mean(np.square(v))))
+    return float(np.linalg.norm(v))
+
+
+def solve(evaluate, z0, opt: NewtonOptions, scale=None, residual_scale=None, start=None,
+          chord=None, border=None, free=None, remedy=None) -> NewtonResult:
+    """The one Newton (module docstring) on ``evaluate(z, jacobian) -> (G, J, extra)``.
+
+    ``evaluate`` gives the residual G at z, scaled as F = G / ``residual_scale`` (None: F
+    = G), and, when ``jacobian``, the scaled Jacobian J = dF/dz (else None); a failed
+    evaluation is G None with ``extra`` its reason (a non-finite G counts as failed).
+    Steps are z + a d ``scale`` (``scale`` None: 1). ``start``: what ``evaluate(z0,
+    True)`` returned, when the caller has it; ``chord``: a Jacobian to start chord
+    iterations from (``jacobian="broyden"``; G is then evaluated without one). ``border``:
+    (t, z_p) for the bordered system [J; t^T] d = -[F; t . (z - z_p)] (J then has one
+    column more than F has rows); ``free``: solve for the first ``free`` unknowns only,
+    the others held (J[:, :free]). ``remedy(z) -> z``: see ``remedies``. The result's
+    ``y`` is the last iterate (the solution when converged), ``J`` and ``extra`` those
+    at it.
+    """
+    z = np.array(z0, dtype=float)
+    s = 1.0 if scale is None else scale
+    rs = residual_scale
+    every, broyden = opt.jacobian == "every", opt.jacobian == "broyden"
+
+    def ev(zz, jacobian, got=None):
+        """(G, F, J, extra) at zz; G None on failure (extra its reason)."""
+        G, Jz, e = evaluate(zz, jacobian) if got is None else got
+        if G is None or not np.all(np.isfinite(G)):
+            return None, None, None, e if isinstance(e, str) else "non-finite residual"
+        return G, (G if rs is None else G / rs), Jz, e
+
+    if start is not None:
+        G, F, J, extra = ev(z, True, start)
+        fresh = True
+    elif chord is not None and broyden:
+        G, F, _, extra = ev(z, False)
+        J, fresh = np.array(chord, dtype=float), False
+    else:
+        G, F, J, extra = ev(z, True)
+        fresh = True
+    if G is None:
+        return NewtonResult(z, False, 0, math.inf, math.inf,
+                            f"evaluation failed at the start: {extra}", None, None)
+    r = _norm(F, opt.norm)
+    step, it, n_remedy = 0.0, 0, 0
+
+    def done(ok, reason):
+        return NewtonResult(z, ok, it, r, step, reason, J, extra)
+
+    def refresh():
+        """A fresh Jacobian at z: False (G, F, J, r set) or the failed evaluation's reason."""
+        nonlocal G, F, J, extra, fresh, r
+        Gz, Fz, Jz, ez = ev(z, True)
+        if Gz is None:
+            return ez
+        G, F, J, extra, fresh, r = Gz, Fz, Jz, ez, True, _norm(Fz, opt.norm)
+        return False
+
+    while True:
+        if r <= opt.tol_done:
+            return done(True, "converged (residual)")
+        if it >= opt.max_iter:
+            return done(False, f"no convergence in {opt.max_iter} iterations (residual "
+                               f"{r:.2e})")
+        it += 1
+        if border is not None:
+            t, zp = border
+            A, rhs = np.vstack([J, t[None, :]]), np.concatenate([F, [t @ (z - zp)]])
+        elif free is not None:
+            A, rhs = J[:, :free], F
+        else:
+            A, rhs = J, F
+        try:
+            d = -np.linalg.solve(A, rhs)
+            solved = bool(np.all(np.isfinite(d)))
+        except (np.linalg.LinAlgError, ValueError):
+            solved = False
+        if not solved:
+            if not fresh:
+                why = refresh()
+                if why:
+                    return done(False, f"evaluation failed: {why}")
+                continue
+            return done(False, "singular Jacobian")
+        if free is not None:
+            d = np.concatenate([d, np.zeros(z.size - free)])
+        dn = _norm(d, opt.max_step_norm)
+        if dn > opt.max_step:
+            d *= opt.max_step / dn
+        n0 = float(np.dot(F, F)) if opt.decrease == "squared" else r
+        a, nt = 2.0, math.inf
+        accepted = False
+        for _ in range(opt.trials):
+            a *= 0.5
+            Gt, Ft, Jt, et = ev(z + a * d * s, every)
+            if Gt is not None:
+                if opt.decrease == "squared":
+                    nt = float(np.dot(Ft, Ft))
+                    accepted = nt <= (1 - 1e-4 * a) * n0
+                else:
+                    nt = _norm(Ft, opt.norm)
+                    accepted = nt < (1 - 1e-4 * a) * n0
+                if accepted:
+                    break
+        if not accepted:
+            if not fresh:
+                why = refresh()
+                if why:
+                    return done(False, f"evaluation failed: {why}")
+                continue
+            if n_remedy < opt.remedies and remedy is not None:
+                n_remedy += 1
+                z = np.array(remedy(z), dtype=float)
+                why = refresh()
+                if why:
+                    return done(False, f"evaluation failed: {why}")
+                continue
+            if r <= opt.noise_floor * opt.tol_done:
+                return done(True, "converged (at the noise floor)")
+            if not (opt.stall == "any decrease" and Gt is not None and nt < n0):
+                return done(False, f"line search failed (residual {r:.2e})")
+        dz = a * d
+        z = z + dz * s
+        step = _norm(dz, opt.norm)
+        if every:
+            G, F, J, extra = Gt, Ft, Jt, et
+        elif broyden:
+            dF = Ft - F if rs is None else (Gt - G) / rs
+            J = J + np.outer(dF - J @ dz, dz) / (dz @ dz)
+            G, F, extra, fresh = Gt, Ft, et, False
+        else:
+            why = refresh()
+            if why:
+                return done(False, f"evaluation failed: {why}")
+        rn = _norm(F, opt.norm) if every or broyden else r
+        if broyden and rn > opt.tol_done and rn > opt.refresh_ratio * r:
+            why = refresh()          # slow contraction: a fresh Jacobian at the new iterate
+            if why:
+                return done(False, f"evaluation failed: {why}")
+            rn = r
+        r = rn
+        if r <= opt.tol_r and step <= opt.tol_x:
+            return done(True, "converged (residual and step)")
+
+
+DAMPED = NewtonOptions(stall="any decrease")
+"""The variant of :func:`newton` and :func:`newton_hbm`: full Newton, inf-norm tests,
+Armijo on ||F||_2^2 over 9 step lengths, the last one taken if it lowers ||F|| at all."""
 
 
 def newton(fun, y0, s_x, s_r, tol_r=1e-8, tol_x=1e-8, max_iter=25, max_halvings=8):
-    """Damped Newton on ``fun(y) -> (R, J, extra)``; see the module docstring."""
-    y = np.array(y0, dtype=float)
+    """:func:`solve` (``DAMPED``) on an unscaled ``fun(y) -> (R, J, extra)``: F = R / s_r,
+    J_s = diag(1/s_r) J diag(s_x); converged at ||F||_inf <= 1e-3 tol_r, or <= tol_r with
+    the last step <= tol_x. The result's J is the unscaled J at y."""
     s_x = np.asarray(s_x, dtype=float)
     s_r = np.asarray(s_r, dtype=float)
-    R, J, extra = fun(y)
-    r = R / s_r
-    if not np.all(np.isfinite(r)):
-        return NewtonResult(y, False, 0, np.inf, np.inf, "non-finite residual at start", J, extra)
-    rn = float(np.max(np.abs(r)))
-    step = np.inf
-    for it in range(1, max_iter + 1):
-        if rn <= 1e-3 * tol_r:
-            return NewtonResult(y, True, it - 1, rn, 0.0 if it == 1 else step, "residual", J, extra)
-        Js = (J / s_r[:, None]) * s_x[None, :]
-        try:
-            lu = scipy.linalg.lu_factor(Js, check_finite=False)
-            d = -scipy.linalg.lu_solve(lu, r, check_finite=False)
-        except (np.linalg.LinAlgError, ValueError):
-            return NewtonResult(y, False, it, rn, np.inf, "singular Jacobian", J, extra)
-        if not np.all(np.isfinite(d)):
-            return NewtonResult(y, False, it, rn, np.inf, "singular Jacobian", J, extra)
-        step = float(np.max(np.abs(d)))
-        alpha = 2.0
-        n2 = float(np.dot(r, r))
-        for _ in range(max_halvings + 1):
-            alpha *= 0.5                  # the step y_new was built with, when the loop ends
-            y_new = y + alpha * d * s_x
-            R_new, J_new, extra_new = fun(y_new)
-            r_new = R_new / s_r
-            if np.all(np.isfinite(r_new)) and np.dot(r_new, r_new) <= (1 - 1e-4 * alpha) * n2:
-                break
-        else:
-            if not (np.all(np.isfinite(r_new)) and np.dot(r_new, r_new) < n2):
-                return NewtonResult(y, False, it, rn, step, "line search failed", J, extra)
-        y, R, J, extra, r = y_new, R_new, J_new, extra_new, r_new
-        rn = float(np.max(np.abs(r)))
-        if rn <= tol_r and alpha * step <= tol_x:
-            return NewtonResult(y, True, it, rn, alpha * step, "residual and step", J, extra)
-    return NewtonResult(y, False, max_iter, rn, step, f"no convergence in {max_iter} iterations",
-                        J, extra)
+    opt = DAMPED.replace(tol_done=1e-3 * tol_r, tol_r=tol_r, tol_x=tol_x, max_iter=max_iter,
+                         trials=max_halvings + 1)
+
+    def evaluate(y, jacobian):
+        R, J, extra = fun(y)
+        return R, (J / s_r[:, None]) * s_x[None, :], (J, extra)
+    res = solve(evaluate, y0, opt, scale=s_x, residual_scale=s_r)
+    res.J, res.extra = res.extra if isinstance(res.extra, tuple) else (None, None)
+    return res
 
 
 # --- the same Newton, compiled, on the HBM residual of a frequency continuation -----------
 
-REASONS = ("residual", "residual and step", "non-finite residual at start", "singular Jacobian",
+REASONS = ("converged (residual)", "converged (residual and step)",
+           "evaluation failed at the start: non-finite residual", "singular Jacobian",
            "line search failed", "no convergence")
 
 
@@ -156,44 +359,55 @@ def _hbm_eval(y, mode, p, zt, yp, s_x, pr):
 
 @njit(cache=True, nogil=True)
 def _newton_hbm(y0, s_x, s_r, tol_r, tol_x, max_iter, max_halvings, mode, p, zt, yp, pr):
+    """:func:`solve` with ``DAMPED`` (statement by statement) on :func:`_hbm_eval`."""
     pr = _named(pr)
+    tol_done = 1e-3 * tol_r
     y = y0.copy()
     R, J, Jf, fu, fv = _hbm_eval(y, mode, p, zt, yp, s_x, pr)
     r = R / s_r
     if not np.all(np.isfinite(r)):
         return y, False, 0, np.inf, np.inf, 2, Jf, fu, fv
     rn = np.max(np.abs(r))
-    step = np.inf
-    for it in range(1, max_iter + 1):
-        if rn <= 1e-3 * tol_r:
-            return y, True, it - 1, rn, (0.0 if it == 1 else step), 0, Jf, fu, fv
+    step = 0.0
+    it = 0
+    while True:
+        if rn <= tol_done:
+            return y, True, it, rn, step, 0, Jf, fu, fv
+        if it >= max_iter:
+            return y, False, it, rn, step, 5, Jf, fu, fv
+        it += 1
         Js = (J / s_r.reshape(-1, 1)) * s_x.reshape(1, -1)
         try:
             d = -np.linalg.solve(Js, r)
         except Exception:  # noqa: BLE001 (numba: singular or non-finite matrix)
-            return y, False, it, rn, np.inf, 3, Jf, fu, fv
+            return y, False, it, rn, step, 3, Jf, fu, fv
         if not np.all(np.isfinite(d)):
-            return y, False, it, rn, np.inf, 3, Jf, fu, fv
-        step = np.max(np.abs(d))
-        alpha = 2.0
+            return y, False, it, rn, step, 3, Jf, fu, fv
+        a = 2.0
         n2 = np.dot(r, r)
         accepted = False
+        finite = False
+        nt = np.inf
         for _ in range(max_halvings + 1):
-            alpha *= 0.5
-            y_new = y + alpha * d * s_x
+            a *= 0.5
+            y_new = y + a * d * s_x
             R_new, J_new, Jf_new, fu_new, fv_new = _hbm_eval(y_new, mode, p, zt, yp, s_x, pr)
             r_new = R_new / s_r
             finite = np.all(np.isfinite(r_new))
-            if finite and np.dot(r_new, r_new) <= (1 - 1e-4 * alpha) * n2:
-                accepted = True
-                break
-        if not accepted and not (finite and np.dot(r_new, r_new) < n2):
+            if finite:
+                nt = np.dot(r_new, r_new)
+                accepted = nt <= (1 - 1e-4 * a) * n2
+                if accepted:
+                    break
+        if not accepted and not (finite and nt < n2):
             return y, False, it, rn, step, 4, Jf, fu, fv
-        y, R, J, Jf, fu, fv, r = y_new, R_new, J_new, Jf_new, fu_new, fv_new, r_new
+        dz = a * d
+        y = y + dz * s_x
+        step = np.max(np.abs(dz))
+        R, J, Jf, fu, fv, r = R_new, J_new, Jf_new, fu_new, fv_new, r_new
         rn = np.max(np.abs(r))
-        if rn <= tol_r and alpha * step <= tol_x:
-            return y, True, it, rn, alpha * step, 1, Jf, fu, fv
-    return y, False, max_iter, rn, step, 5, Jf, fu, fv
+        if rn <= tol_r and step <= tol_x:
+            return y, True, it, rn, step, 1, Jf, fu, fv
 
 
 def newton_hbm(sys, basis, Fhat, y0, s_x, s_r, p=None, zt=None, yp=None, tol_r=1e-8,
@@ -220,7 +434,10 @@ def newton_hbm(sys, basis, Fhat, y0, s_x, s_r, p=None, zt=None, yp=None, tol_r=1
         np.ascontiguousarray(y0, dtype=float), np.ascontiguousarray(s_x, dtype=float),
         np.ascontiguousarray(s_r, dtype=float), float(tol_r), float(tol_x), int(max_iter),
         int(max_halvings), mode, pv, zt, yp, _plain(pr))
-    reason = REASONS[code] if code != 5 else f"no convergence in {max_iter} iterations"
+    reason = REASONS[code]
+    if code in (4, 5):              # the wording of solve()
+        reason = (f"line search failed (residual {rn:.2e})" if code == 4 else
+                  f"no convergence in {max_iter} iterations (residual {rn:.2e})")
     return NewtonResult(y, bool(ok), int(it), float(rn), float(step), reason, Jf, (fu, fv))
 
 

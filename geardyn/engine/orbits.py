@@ -17,7 +17,8 @@ branch's start):
     predictor  z_p = z_i + ds t_i
     corrector  F(z) = (P_p(y; lam) - y) / s = 0,   t_i . (z - z_p) = 0
 
-Newton with the bordered matrix [[Phi - I, G], [t_i^T]] (scaled): chord iterations from
+The one Newton (:func:`geardyn.engine.newton.solve`) with the bordered matrix
+[[Phi - I, G], [t_i^T]] (scaled): chord iterations from
 the previous point's accurate Jacobian with Broyden updates of the map rows, a fresh
 Jacobian (``"newton"``: loose tangents) whenever an iteration contracts the residual by
 less than 0.3; full Newton for cheap-Jacobian problems; converged at a scaled RMS
@@ -99,12 +100,14 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import math
 import time
 
 import numpy as np
 
 from geardyn._checks import check_integer, check_number
 from geardyn.engine import arclength, locate, rk
+from geardyn.engine.newton import NewtonOptions, solve
 from geardyn.engine.system import System
 
 JACOBIAN_MODES = ("none", "newton", "accurate")
@@ -679,6 +682,12 @@ class _Tracer:
         self.lo, self.hi = lo, hi
         self.anchors = [lo, hi]
         self.res_tol = opt.res_tol if opt.res_tol is not None else 10.0 * problem.noise
+        cheap = problem.cheap_jacobian
+        self.newton_options = NewtonOptions(
+            norm="rms", tol_done=self.res_tol, tol_r=100.0 * self.res_tol, tol_x=opt.step_tol,
+            max_iter=opt.max_iter, max_step=opt.max_newton_step, max_step_norm="2", trials=4,
+            decrease="norm", jacobian="every" if cheap else "broyden",
+            refresh_ratio=math.inf if cheap else 0.3, noise_floor=opt.noise_floor)
         self.count = counters
         self.lam_name = lam_name
         self.eye = np.eye(self.n)
@@ -719,99 +728,21 @@ class _Tracer:
     # ---------------------------------------------------------------- the corrector
     def correct(self, zp, t=None, lam_fixed=None, J=None):
         """Newton from zp on P(y) - y = 0 with t . (z - zp) = 0 (``t`` given) or
-        lam = ``lam_fixed``. ``J``: scaled Jacobian to start chord/Broyden iterations from
-        (ignored for cheap-Jacobian problems). Returns (z, iterations, reason); z None on
-        failure."""
-        n, o, cheap = self.n, self.o, self.P.cheap_jacobian
+        lam = ``lam_fixed``: the one Newton (:func:`geardyn.engine.newton.solve`), chord
+        iterations with Broyden updates from ``J`` (a scaled Jacobian; full Newton for
+        cheap-Jacobian problems). Returns (z, iterations, reason); z None on failure."""
+        n = self.n
         z = zp.copy()
         if lam_fixed is not None:
             z[n] = lam_fixed / self.ls
-        if J is None or cheap:
-            F, Jn, mv = self.evaluate(z, "newton")
-            fresh = True
-        else:
-            F, Jn, mv = self.evaluate(z, "none")
-            Jn, fresh = J, False
-        if F is None:
-            return None, 0, f"map evaluation failed at the predictor: {mv}"
-        J = Jn.copy()
-        r = _rms(F)
-        it = 0
 
-        def refresh():
-            """A fresh Jacobian at the current z (F, J, r updated); the reason on failure."""
-            nonlocal F, J, fresh, r
-            Fz, Jz, mv = self.evaluate(z, "newton")
-            if Fz is None:
-                return f"map evaluation failed: {mv}"
-            F, J, fresh, r = Fz, Jz.copy(), True, _rms(Fz)
-            return None
-
-        while True:
-            if r < self.res_tol:
-                return z, it, "converged"
-            if it >= o.max_iter:
-                return None, it, f"no convergence in {o.max_iter} iterations (residual {r:.2e})"
-            it += 1
-            if lam_fixed is None:
-                A = np.vstack([J, t[None, :]])
-                rhs = -np.concatenate([F, [t @ (z - zp)]])
-            else:
-                A, rhs = J[:, :n], -F
-            try:
-                d = np.linalg.solve(A, rhs)
-                ok = bool(np.all(np.isfinite(d)))
-            except np.linalg.LinAlgError:
-                ok = False
-            if not ok:
-                if not fresh:
-                    why = refresh()
-                    if why:
-                        return None, it, why
-                    continue
-                return None, it, "singular Newton matrix"
-            if lam_fixed is not None:
-                d = np.concatenate([d, [0.0]])
-            dn = float(np.linalg.norm(d))
-            if dn > o.max_newton_step:
-                d *= o.max_newton_step / dn
-            alpha = 1.0
-            out = (None, None, "")
-            for _ in range(4):
-                out = self.evaluate(z + alpha * d, "newton" if cheap else "none")
-                if out[0] is not None and _rms(out[0]) < (1.0 - 1e-4 * alpha) * r:
-                    break
-                alpha *= 0.5
-            else:
-                if not fresh:
-                    why = refresh()
-                    if why:
-                        return None, it, why
-                    continue
-                if r < o.noise_floor * self.res_tol:
-                    # no further decrease with a fresh Jacobian: the map's noise floor,
-                    # higher than usual (e.g. next to a grazing contact); accepted
-                    return z, it, "converged (at the noise floor)"
-                return None, it, f"line search failed (residual {r:.2e})"
-            dz = alpha * d
-            Fn = out[0]
-            if cheap:
-                J = out[1]
-            else:
-                J = J + np.outer((Fn - F) - J @ dz, dz) / (dz @ dz)
-                fresh = False
-            z = z + dz
-            rn = _rms(Fn)
-            F = Fn
-            if not cheap and rn >= self.res_tol and rn > 0.3 * r:
-                # slow contraction: a fresh Jacobian at the new iterate
-                why = refresh()
-                if why:
-                    return None, it, why
-                rn = r
-            r = rn
-            if _rms(dz) < o.step_tol and r < 100.0 * self.res_tol:
-                return z, it, "converged (step below step_tol)"
+        def evaluate(zz, jacobian):
+            F, Jz, mv = self.evaluate(zz, "newton" if jacobian else "none")
+            return (F, Jz, None) if F is not None else (None, None, str(mv))
+        res = solve(evaluate, z, self.newton_options, chord=J,
+                    border=None if lam_fixed is not None else (t, zp),
+                    free=n if lam_fixed is not None else None)
+        return (res.y if res.converged else None), res.iterations, res.reason
 
     def point(self, z, t_ref, iterations=0):
         """The accurate evaluation at a corrected z: an :class:`OrbitPoint` or (None,

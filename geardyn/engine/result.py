@@ -33,6 +33,15 @@ class Result:
     subclass, its facts as fields."""
 
     table: pd.DataFrame
+    produced_by = "a geardyn result"   # what returns one (a class attribute, not a field)
+
+    @classmethod
+    def expect(cls, value, name: str):
+        """``value`` when it is a ``cls``, else a TypeError naming the argument ``name`` as
+        the user typed it and what returns a ``cls`` (the one guard of the read-outs)."""
+        if not isinstance(value, cls):
+            raise TypeError(f"{name}: expected {cls.produced_by}, got {type(value).__name__}")
+        return value
 
     def to_frame(self) -> pd.DataFrame:
         """The rows as a DataFrame of the caller's own (a copy)."""

@@ -32,10 +32,13 @@ time integration from the HBM state comes back to it.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
+from .._checks import check_integer, check_number
 from . import rk
+from .newton import NewtonOptions, solve
 from .system import System
 
 TANGENT_FACTOR = 1.0          # accurate multipliers: tangent held to the state's tolerance
@@ -93,19 +96,6 @@ def _integrator(system, integrator, tol, method):
     return rk.Integrator(system, method=method, tol=tol, tangent_factor=TANGENT_FACTOR)
 
 
-def _check_w(w):
-    w = float(w)
-    if not np.isfinite(w) or w <= 0:
-        raise ValueError(f"w: excitation frequency must be positive, got {w!r}")
-    return w
-
-
-def _check_m(n_periods):
-    if int(n_periods) != n_periods or n_periods < 1:
-        raise ValueError(f"n_periods: must be a positive integer, got {n_periods!r}")
-    return int(n_periods)
-
-
 def monodromy(system: System, w, y0, period=None, n_periods=1, tol=1e-8, method="DP5",
               h=None, integrator=None, tangent_factor=TANGENT_FACTOR) -> Monodromy:
     """Monodromy matrix of the flow from (t = 0, y0) over ``period`` seconds (default
@@ -115,9 +105,9 @@ def monodromy(system: System, w, y0, period=None, n_periods=1, tol=1e-8, method=
     ``integrator``); ``tangent_factor``: tangent error relative to the state's.
     """
     it = _integrator(system, integrator, tol, method)
-    w = _check_w(w)
+    w = check_number("w", w, positive=True)
     if period is None:
-        period = 2 * np.pi / w * _check_m(n_periods)
+        period = 2 * np.pi / w * check_integer("n_periods", n_periods, 1)
     period = float(period)
     if not (np.isfinite(period) and period > 0):
         raise ValueError(f"period: must be positive, got {period!r}")
@@ -188,7 +178,9 @@ def periodic_orbit(system: System, w, y0, n_periods=1, tol=1e-8, newton_tol=1e-9
     Jacobians come from the variational equations with a loose tangent tolerance
     (``NEWTON_TANGENT_FACTOR``); with ``broyden=True`` only the first one (and one after a
     failed line search), later iterations using Broyden's rank-one update (each
-    iteration then costs one plain integration instead of a tangent one).
+    iteration then costs one plain integration instead of a tangent one). The iteration
+    is the one Newton, :func:`geardyn.engine.newton.solve`, with ``jacobian="after"``
+    (``"broyden"``), RMS norms, 7 step lengths and the map iteration as its remedy.
 
     Multipliers: with ``accurate_multipliers`` an accurate monodromy
     (``TANGENT_FACTOR``) at the converged y0; otherwise, when the first Jacobian (at the
@@ -198,90 +190,42 @@ def periodic_orbit(system: System, w, y0, n_periods=1, tol=1e-8, newton_tol=1e-9
     returning converged=False.
     """
     it = _integrator(system, integrator, tol, method)
-    m = _check_m(n_periods)
-    w = _check_w(w)
+    m = check_integer("n_periods", n_periods, 1)
+    w = check_number("w", w, positive=True)
     n2 = 2 * it.n
     y = np.asarray(y0, dtype=float).ravel().copy()
     if y.shape != (n2,) or not np.all(np.isfinite(y)):
         raise ValueError(f"y0: must be {n2} finite numbers")
-    if res_tol is None:
-        res_tol = 10 * it.tol
+    res_tol = 10 * it.tol if res_tol is None else check_number("res_tol", res_tol, True)
+    for name, v in (("newton_tol", newton_tol), ("max_step", max_step)):
+        check_number(name, v, positive=True)
+    check_integer("max_iter", max_iter, 1)
+    check_integer("relax", relax, 1)
+    check_integer("max_relax", max_relax, 0)
     pm = _PoincareMap(it, w, m, h)
     s, eye = pm.s, pm.eye
 
+    opt = NewtonOptions(norm="rms", tol_done=res_tol, tol_r=math.inf, tol_x=newton_tol,
+                        max_iter=max_iter, max_step=max_step, max_step_norm="rms", trials=7,
+                        decrease="norm", jacobian="broyden" if broyden else "after",
+                        remedies=max_relax)
+
+    def evaluate(yy, jacobian):
+        g, J = pm.linearise(yy) if jacobian else (pm.residual(yy), None)
+        return (None, None, "integration failed") if g is None else (g, J, None)
+
     mu = np.full(n2, np.nan, dtype=complex)
-    res = np.inf
-    message = "maximum number of Newton iterations reached"
-    converged = False
-    k = 0
-    n_relax = 0
     mu0 = None
-    g, J = pm.linearise(y)
-    fresh = True          # J is exact (not a Broyden update)
-    if g is None:
-        message = "integration failed"
+    first = evaluate(y, True)
+    if first[0] is None:
+        converged, k, res, message = False, 0, np.inf, "integration failed"
     else:
-        mu = _sorted_eig(J / s[:, None] * s[None, :] + eye)  # unscaled Phi
-        mu0 = mu
-        res = pm.norm(g)
-        if res < res_tol:
-            converged, message = True, "converged (residual below res_tol)"
-    while g is not None and not converged and k < max_iter:
-        res = pm.norm(g)
-        if res < res_tol:
-            converged, message = True, "converged (residual below res_tol)"
-            break
-        k += 1
-        try:
-            dz = -np.linalg.solve(J, g / s)
-        except np.linalg.LinAlgError:
-            message = "singular Newton matrix (a multiplier equals 1)"
-            break
-        step = float(np.sqrt(np.mean(dz ** 2)))
-        if step > max_step:
-            dz *= max_step / step
-            step = max_step
-        lam = 1.0
-        g_try = None
-        for _ in range(7):
-            g_try = pm.residual(y + lam * dz * s)
-            if g_try is not None and pm.norm(g_try) < res * (1 - 1e-4 * lam):
-                break
-            lam *= 0.5
-        else:
-            # no decrease: restart from an exact Jacobian - at once if the Broyden update
-            # misled, else after iterating the map itself a few times (it contracts
-            # towards a stable orbit) when the guess is too far for Newton
-            if broyden and not fresh:
-                pass
-            elif n_relax < max_relax:
-                n_relax += 1
-                y = pm.iterate(y, relax)
-            else:
-                message = "line search failed (no decrease of the residual)"
-                break
-            g, J = pm.linearise(y)
-            fresh = True
-            if g is None:
-                message = "integration failed"
-                break
-            res = pm.norm(g)
-            continue
-        dy_s = lam * dz
-        y = y + dy_s * s
-        if broyden:
-            J = J + np.outer((g_try - g) / s - J @ dy_s, dy_s) / (dy_s @ dy_s)
-            g = g_try
-            fresh = False
-        else:
-            g, J = pm.linearise(y)
-            if g is None:
-                message = "integration failed"
-                break
-        res = pm.norm(g)
-        if res < res_tol or step * lam < newton_tol:
-            converged, message = True, "converged"
-            break
+        # similar to Phi (a diagonal similarity of scaled Phi - I, plus I): its multipliers
+        mu = mu0 = _sorted_eig(first[1] / s[:, None] * s[None, :] + eye)
+        nr = solve(evaluate, y, opt, scale=s, residual_scale=s, start=first,
+                   remedy=lambda yy: pm.iterate(yy, relax))
+        y, converged, k, res, message = nr.y, nr.converged, nr.iterations, nr.residual, \
+            nr.reason
     accurate = False
     if converged:
         mu, accurate = _orbit_multipliers(it, w, y, m, h, mu, mu0, accurate_multipliers)

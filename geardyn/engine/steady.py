@@ -196,6 +196,7 @@ class _Settler:
         self.next_newton = 1        # no shooting before this period
         self.orbit = None           # stable orbit jumped to (verified afterwards)
         self.multipliers = None
+        self.multipliers_periods = 1   # the map the multipliers are of: P_k, k periods
         self.unstable = None        # largest |mu| of an unstable orbit found near the motion
         self.unstable_m = set()     # multiplicities of such orbits
         self.accelerated = False
@@ -310,6 +311,7 @@ class _Settler:
     def _jump_to(self, po):
         """Continue on the stable orbit ``po`` (verified by integration afterwards)."""
         self.orbit, self.multipliers = po, po.multipliers
+        self.multipliers_periods = int(po.n_periods)
         self.accelerated = True
         self.y = po.y0.copy()
         self._restart()
@@ -335,7 +337,7 @@ class _Settler:
         mu = mono.multipliers
         rho = float(np.max(np.abs(mu)))
         if mono.success and rho < 1.0 and d[m_ss - 1] * rho / (1 - rho) < self.opt.ss_tol:
-            self.multipliers = mu
+            self.multipliers, self.multipliers_periods = mu, m_ss
             return m_ss
         if rho >= 1.0:
             self.unstable = rho
@@ -409,7 +411,11 @@ class _Settler:
         if not self.opt.lyapunov:
             est = lyap.NOT_COMPUTED
         elif converged and self.multipliers is not None:
-            est = lyap.floquet_estimate(self.multipliers, self.T, mult)
+            # over the periods of the map the multipliers are of (the shooting's period for
+            # an orbit jumped to), which need not be the detected multiplicity: a period-1
+            # orbit shot as a fixed point of P_2 and detected as period 1 has P_2's
+            # multipliers, mu^2 of P_1's
+            est = lyap.floquet_estimate(self.multipliers, self.T, self.multipliers_periods)
         else:
             est = self.lyap.estimate()
         motion, period = lyap.classify_motion(converged, mult, est)

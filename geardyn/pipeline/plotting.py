@@ -165,6 +165,7 @@ class PaperFigure:
                                            constrained_layout=True)
         self._series: list[pd.DataFrame] = []
         self._handles: list = []
+        self._tag_rows: dict = {}           # vlines' tag -> its row above the top panel
         self._unstable_by = set()       # the methods of the drawn "unstable" verdicts
         self._not_orbit_drawn = False
         self._n_lines = 0
@@ -318,16 +319,25 @@ class PaperFigure:
         self._record(df, label or "bifurcation", "bifurcation", x)
         return self
 
-    def vlines(self, xs, label: str, ls=(0, (1, 2)), color: str = "0.45"):
+    def vlines(self, xs, label: str, ls=(0, (1, 2)), color: str = "0.45", tag: str = ""):
         """Vertical lines at ``xs`` on every panel (e.g. the jumps of a sweep), with one legend
         key ``label`` that names what they mark (labels written into the panels ran over the
-        curves)."""
+        curves). ``tag``: a short name written above the top panel at each line and in
+        front of its legend key, so that lines of several sources are told apart without
+        their colours (one row of tags per source, above the frame, clear of the curves)."""
         kw = dict(color=color, lw=0.7, ls=ls)
         for ax in self.axes:
             for x in xs:
                 ax.axvline(x, zorder=ZORDER["backlash"], **kw)
+        if tag and len(xs):
+            row = self._tag_rows.setdefault(tag, len(self._tag_rows))
+            top = self.axes[0]
+            for x in xs:
+                top.text(x, 1.02 + 0.09 * row, tag, transform=top.get_xaxis_transform(),
+                         ha="center", va="bottom", fontsize=6.5, color=color, clip_on=False)
         if len(xs):
-            self._handles.append(Line2D([], [], label=label, **kw))
+            self._handles.append(Line2D([], [], label=f"[{tag}] {label}" if tag else label,
+                                        **kw))
         return self
 
     # -------------------------------------------------------------------------- output

@@ -489,11 +489,11 @@ def test_newton_kernel_is_the_generic_newton():
 
     # failures are reported, with the generic reasons
     c = newton_hbm(sys, basis, prob.Fhat, X0, s[:m], s_r, p=lam, max_iter=1)
-    assert not c.converged and c.reason == "no convergence in 1 iterations"
+    assert not c.converged and c.reason.startswith("no convergence in 1 iterations")
     bad = X0.copy()
     bad[3] = np.nan
     c = newton_hbm(sys, basis, prob.Fhat, bad, s[:m], s_r, p=lam)
-    assert not c.converged and c.reason == "non-finite residual at start"
+    assert not c.converged and c.reason == "evaluation failed at the start: non-finite residual"
 
 
 def test_tangent_orientation_is_the_determinant_sign():

@@ -365,6 +365,25 @@ def test_steady_state_search_period_one(settled, regime):
     assert res.converged and res.multiplicity == 1, (res.multiplicity, res.message)
 
 
+def test_steady_state_exponent_is_over_the_multipliers_own_period():
+    """The single-sided orbit at Omega = 1.4 (period 1): settle's acceleration shoots it as
+    a fixed point of P_1 but, DP5's noise across the kinks being near ss_tol there, detects
+    multiplicity 4 (the defect of the strict xfail above). Its Lyapunov exponent is
+    ln|mu| / T all the same - the multipliers are P_1's - against the oracle's to 1e-4
+    (it was divided by 4 T)."""
+    W = np.arange(1.2, 2.6, 0.1)[2]              # 1.4000000000000001, where it was seen
+    g = GearPair(ZETA, FM, 0.1, W)
+    o = exact_orbit(g)
+    it = rk.Integrator(gear_system(g), tol=1e-10)
+    res = steady.settle(it, W, np.array([1.0 + FM, 0.0]), None,
+                        steady.SteadyOptions(tol=1e-10), np.array([[1.0, 0.0]]), 1.0)
+    assert res.converged and res.orbit is not None and res.orbit.n_periods == 1
+    exact = math.log(np.max(np.abs(o.multipliers))) / g.T
+    assert res.lyapunov.source == "floquet" and res.lyapunov.periods == 1
+    assert abs(res.lyapunov.value - exact) < 1e-4 * abs(exact), (res.lyapunov, exact,
+                                                                 res.multiplicity)
+
+
 # ------------------------------------------------------------------------- 4. shooting
 @pytest.mark.parametrize("regime", list(ORBITS))
 def test_shooting_converges_to_the_exact_orbit(orbits, regime):

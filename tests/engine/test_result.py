@@ -171,3 +171,20 @@ def test_a_sweep_is_read_off_a_response_only():
     for r in (Joined(rows, completed=True), Sweep(rows, completed=True)):
         with pytest.raises(ValueError, match=r"^response: must be a result of hbm_response"):
             geardyn.hbm_sweep(geardyn.paper_parameters(), 0.8, 0.9, response=r)
+
+
+def test_expect_names_the_argument_and_what_returns_one():
+    """One guard for every read-out: the class's own producer in the message; a subclass
+    passes (a Sweep is a Response), anything else is a TypeError naming the argument."""
+    r = Response(pd.DataFrame({"wbar": [0.9]}))
+    assert Response.expect(r, "df") is r
+    s = Sweep(pd.DataFrame({"wbar": [0.9]}))
+    assert Response.expect(s, "df") is s
+    with pytest.raises(TypeError, match=r"^response: expected a result of "
+                                        r"geardyn.hbm_response\(\) or hbm_sweep\(\), got "
+                                        r"DataFrame$"):
+        Response.expect(r.to_frame(), "response")
+    with pytest.raises(TypeError, match=r"^d: expected the result of geardyn.bifurcation\(\), "
+                                        r"got Response$"):
+        Diagram.expect(r, "d")
+    assert "produced_by" not in Response.fact_names()

@@ -89,7 +89,10 @@ def test_driveline_monodromy_against_finite_differences(driveline, wbar, regime)
     po = mo.periodic_orbit(s, w, row["state"], tol=1e-9, res_tol=1e-8)
     assert po.converged and po.residual < 1e-8
     m = mo.monodromy(s, w, po.y0, tol=1e-9)
-    P = _fd_monodromy(s, w, po.y0, 1, tol=1e-10)
+    # the reference integrates at 1e-12: at 1e-10 the central differences of this impacting
+    # orbit vary by 1e-4 - 4e-3 of |P| under a 1e-11 shift of y0 (the adaptive step
+    # sequence moves), at 1e-12 by 1e-5
+    P = _fd_monodromy(s, w, po.y0, 1, tol=1e-12)
     sc = rk.state_scale(s, w)
     scaled = lambda A: A / sc[:, None] * sc[None, :]  # noqa: E731
     assert np.max(np.abs(scaled(m.matrix) - scaled(P))) < 1e-3 * np.max(np.abs(scaled(P)))
@@ -122,7 +125,7 @@ def test_failure_is_flagged(driveline):
     y = linear_start(s, w) * 1.5
     po = mo.periodic_orbit(s, w, y, tol=1e-6, max_iter=1, max_relax=0)
     assert not po.converged and not po.stable
-    assert po.message.startswith(("maximum number", "line search failed")), po.message
+    assert po.message.startswith(("no convergence in", "line search failed")), po.message
     assert po.residual > 1e-3
     with pytest.raises(RuntimeError, match="no periodic orbit"):
         mo.periodic_orbit(s, w, y, tol=1e-6, max_iter=1, max_relax=0, raise_on_failure=True)
@@ -134,5 +137,11 @@ def test_bad_input(driveline):
         mo.periodic_orbit(s, 300.0, np.zeros(10), n_periods=0)
     with pytest.raises(ValueError, match="y0"):
         mo.periodic_orbit(s, 300.0, np.zeros(3))
-    with pytest.raises(ValueError, match="w"):
+    with pytest.raises(ValueError, match="^w: "):
         mo.monodromy(s, -1.0, np.zeros(10))
+    # the Newton's settings, named as they were typed (not as the Newton's options)
+    for kw, name in ((dict(newton_tol=0.0), "newton_tol"), (dict(res_tol=-1.0), "res_tol"),
+                     (dict(max_iter=0), "max_iter"), (dict(max_relax=-1), "max_relax"),
+                     (dict(max_step=float("inf")), "max_step")):
+        with pytest.raises(ValueError, match=f"^{name}: "):
+            mo.periodic_orbit(s, 300.0, np.zeros(10), **kw)

@@ -219,6 +219,30 @@ def test_jump_lines_are_named_in_the_legend():
         plt.close(fig.fig)
 
 
+def test_threshold_lines_of_several_sources_are_told_apart_without_colour():
+    """Figs. 11-15 draw thresholds of three sources (NS located, HBM, paper) in one line
+    style per condition: each source's tag stands above the top panel at its lines, one row
+    per source, and in front of its legend key."""
+    fig = plotting.PaperFigure("figT", xlabel="ratio")
+    fig.line(_response(), "HBM")
+    fig.vlines([0.92], "NS located: no-impact threshold 0.92", color="tab:blue", tag="NS")
+    fig.vlines([0.9234], "HBM (hill): no-impact threshold 0.9234", color="tab:red", tag="HBM")
+    fig.vlines([0.8415], "HBM (hill): single-solution threshold 0.8415", ls="--",
+               color="tab:red", tag="HBM")
+    fig.finish()
+    try:
+        labels = [h.get_label() for h in _assert_keys_match(fig.fig)]
+        assert "[NS] NS located: no-impact threshold 0.92" in labels
+        assert "[HBM] HBM (hill): single-solution threshold 0.8415" in labels
+        tags = [(t.get_text(), t.get_position()) for t in fig.axes[0].texts]
+        assert sorted(x for text, (x, _) in tags if text == "HBM") == [0.8415, 0.9234]
+        rows = {text: y for text, (_, y) in tags}
+        assert rows["NS"] != rows["HBM"] and min(rows.values()) > 1.0   # above the frame
+        assert not fig.axes[1].texts and not fig.axes[2].texts
+    finally:
+        plt.close(fig.fig)
+
+
 def _not_orbit_marks(fig):
     return [ln for ln in _drawn_lines(fig) if ln.get_gid() == plotting.NOT_ORBIT_GID]
 
