@@ -332,7 +332,12 @@ class PaperFigure:
         if tag and len(xs):
             row = self._tag_rows.setdefault(tag, len(self._tag_rows))
             top = self.axes[0]
+            lo, hi = top.get_xlim()
+            placed = [t.get_position()[0] for t in top.texts if t.get_text() == tag]
             for x in xs:
+                if any(abs(x - p) < 0.04 * (hi - lo) for p in placed):
+                    continue          # one tag for a source's lines closer than it is wide
+                placed.append(x)
                 top.text(x, 1.02 + 0.09 * row, tag, transform=top.get_xaxis_transform(),
                          ha="center", va="bottom", fontsize=6.5, color=color, clip_on=False)
         if len(xs):

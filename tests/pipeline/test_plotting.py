@@ -239,6 +239,10 @@ def test_threshold_lines_of_several_sources_are_told_apart_without_colour():
         rows = {text: y for text, (_, y) in tags}
         assert rows["NS"] != rows["HBM"] and min(rows.values()) > 1.0   # above the frame
         assert not fig.axes[1].texts and not fig.axes[2].texts
+        # two lines of one source closer than a tag is wide get one tag, not two overprinted
+        fig.vlines([0.9236], "HBM: another threshold 0.9236", color="tab:red", tag="HBM")
+        assert sorted(t.get_position()[0] for t in fig.axes[0].texts
+                      if t.get_text() == "HBM") == [0.8415, 0.9234]
     finally:
         plt.close(fig.fig)
 
